@@ -1,0 +1,39 @@
+"""Plain-numpy models: mixtures, the BGMM policy, its uncertainty, Rényi entropy, products of experts."""
+
+from .bgmm import BGMMPolicy, predictive_from_sklearn
+from .conditioning import EPISTEMIC_JITTER, ConditionalTMixture, TMixtureConditioner
+from .entropy import renyi2, renyi2_pairwise
+from .errors import (
+    ActiveBGMMError,
+    DemonstrationError,
+    InfeasibleError,
+    InvalidInputError,
+    NotFittedError,
+    SolverError,
+    TaskError,
+)
+from .mixtures import GaussianMixture, PairwiseEigen, ScaledCovariances, StudentTMixture
+from .poe import LinearTracker, ProductOfExperts
+
+__all__ = [
+    "BGMMPolicy",
+    "predictive_from_sklearn",
+    "ConditionalTMixture",
+    "TMixtureConditioner",
+    "EPISTEMIC_JITTER",
+    "renyi2",
+    "renyi2_pairwise",
+    "GaussianMixture",
+    "StudentTMixture",
+    "ScaledCovariances",
+    "PairwiseEigen",
+    "LinearTracker",
+    "ProductOfExperts",
+    "ActiveBGMMError",
+    "InvalidInputError",
+    "NotFittedError",
+    "TaskError",
+    "InfeasibleError",
+    "SolverError",
+    "DemonstrationError",
+]

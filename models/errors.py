@@ -1,0 +1,46 @@
+"""Typed exceptions shared by every package of the project.
+
+All errors derive from :class:`ActiveBGMMError`. Input problems also derive
+from :class:`ValueError` so callers that already catch ``ValueError`` keep
+working.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ActiveBGMMError",
+    "InvalidInputError",
+    "NotFittedError",
+    "TaskError",
+    "InfeasibleError",
+    "SolverError",
+    "DemonstrationError",
+]
+
+
+class ActiveBGMMError(Exception):
+    """Root of every error raised by this project."""
+
+
+class InvalidInputError(ActiveBGMMError, ValueError):
+    """An argument has the wrong shape, a non-finite value or is out of range."""
+
+
+class NotFittedError(ActiveBGMMError, ValueError):
+    """A model was used before ``fit`` was called."""
+
+
+class TaskError(InvalidInputError):
+    """A task description (TOML file or dict) is missing, malformed or inconsistent."""
+
+
+class InfeasibleError(ActiveBGMMError, ValueError):
+    """A configuration or region violates the task's feasibility constraints."""
+
+
+class SolverError(ActiveBGMMError, RuntimeError):
+    """A numerical solver (IPOPT, the teacher's planner) failed."""
+
+
+class DemonstrationError(ActiveBGMMError, RuntimeError):
+    """The simulated teacher could not produce an acceptable demonstration."""

@@ -1,0 +1,1 @@
+"""Query planning: target terms, GMM approximation, multi-start IPOPT, active-learning loop."""
