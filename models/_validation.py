@@ -6,7 +6,7 @@ import numpy as np
 
 from .errors import InvalidInputError
 
-__all__ = ["as_finite_array", "as_2d", "frozen"]
+__all__ = ["as_finite_array", "as_2d", "frozen", "logsumexp"]
 
 
 def as_finite_array(a, name: str, ndim: int | None = None, dtype=float) -> np.ndarray:
@@ -45,3 +45,18 @@ def frozen(a) -> np.ndarray:
     arr = np.array(a, dtype=float, copy=True)
     arr.setflags(write=False)
     return arr
+
+
+def logsumexp(a: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:
+    """``log Σ exp(a)`` along ``axis``, stable for ``-inf`` entries.
+
+    Same result as ``scipy.special.logsumexp`` for real input, without its
+    array-API dispatch, which costs ~0.5 ms per call and dominates the
+    per-step policy evaluation of a rollout.
+    """
+    a = np.asarray(a, dtype=float)
+    m = np.max(a, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        out = np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m
+    return out if keepdims else np.squeeze(out, axis=axis)

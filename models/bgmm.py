@@ -19,6 +19,7 @@ import warnings
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import BayesianGaussianMixture
+from threadpoolctl import threadpool_limits
 
 from ._validation import as_2d
 from .conditioning import ConditionalTMixture, TMixtureConditioner
@@ -150,7 +151,8 @@ class BGMMPolicy:
             init_params=self.init_params,
             random_state=self.random_state,
         )
-        with warnings.catch_warnings():
+        # The matrices are tiny: BLAS threads only add contention (5x slower on 2 busy cores).
+        with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):
             warnings.simplefilter("ignore", ConvergenceWarning)
             bgmm.fit(data)
         self.bgmm_ = bgmm

@@ -20,9 +20,8 @@ from __future__ import annotations
 from functools import cached_property
 
 import numpy as np
-from scipy.special import logsumexp
 
-from ._validation import as_finite_array, frozen
+from ._validation import as_finite_array, frozen, logsumexp
 from .errors import InvalidInputError
 from .mixtures import GaussianMixture, PairwiseEigen, ScaledCovariances, StudentTMixture, student_t_logpdf
 
@@ -174,6 +173,8 @@ class TMixtureConditioner:
         if np.any(self.joint_dofs + dx <= 2):
             raise InvalidInputError("conditional dofs ν' + Dx must exceed 2 for moment matching")
         self.pairs = PairwiseEigen.from_bases(self.schur)
+        # [L⁻¹; S^oi (S^ii)⁻¹] stacked: one matmul per component gives whitened inputs and means.
+        self._whiten_gain = frozen(np.concatenate([self.chol_in_inv, self.gain], axis=1))  # (K, Dx+Du, Dx)
 
     def condition(self, x) -> ConditionalTMixture:
         """Condition on one state ``(Dx,)`` or a batch ``(N, Dx)`` (vectorised)."""
@@ -184,12 +185,20 @@ class TMixtureConditioner:
             )
         batched = arr.ndim == 2
         X = arr if batched else arr[None]
-        d = X[:, None, :] - self.m_in[None]  # (B, K, Dx)
-        y = np.einsum("kij,bkj->bki", self.chol_in_inv, d)
-        delta2 = np.einsum("bki,bki->bk", y, y)
-        means = self.m_out[None] + np.einsum("koi,bki->bko", self.gain, d)
-        logw = self.log_weights + student_t_logpdf(delta2, self.logdet_in, self.joint_dofs, self.n_inputs)
-        w = np.exp(logw - logsumexp(logw, axis=1, keepdims=True))
+        dx = self.n_inputs
+        # Computed in a (K, ·, B) layout (states innermost: long vectorised loops), returned
+        # as (B, K, ·) views; renyi2 transposes back without a copy.
+        d = X.T[None, :, :] - self.m_in[:, :, None]  # (K, Dx, B)
+        r = np.matmul(self._whiten_gain, d)  # (K, Dx+Du, B): L⁻¹(x - m^i) and S^oi (S^ii)⁻¹ (x - m^i)
+        y = r[:, :dx]
+        delta2 = np.einsum("kib,kib->kb", y, y)  # (K, B)
+        means = r[:, dx:]
+        means += self.m_out[:, :, None]  # (K, Du, B)
+        logw = self.log_weights[:, None] + student_t_logpdf(
+            delta2, self.logdet_in[:, None], self.joint_dofs[:, None], dx
+        )
+        w = np.exp(logw - logsumexp(logw, axis=0, keepdims=True))
+        w, means, delta2 = w.T, means.transpose(2, 0, 1), delta2.T  # (B, K), (B, K, Du), (B, K)
         if not batched:
             w, means, delta2 = w[0], means[0], delta2[0]
         return ConditionalTMixture(w, means, delta2, self.joint_dofs, self.n_inputs, self.schur, self.pairs, batched)

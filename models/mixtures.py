@@ -14,11 +14,12 @@ which is exactly the form of every conditional covariance of a BGMM policy
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
-from scipy.special import gammaln, logsumexp
+from scipy.special import gammaln
 
-from ._validation import as_finite_array, frozen
+from ._validation import as_finite_array, frozen, logsumexp
 from .errors import InvalidInputError
 
 __all__ = [
@@ -114,6 +115,11 @@ class PairwiseEigen:
             vals[p], vecs[p] = eigh(bases[b], bases[a])
         return cls(frozen(ii).astype(int), frozen(jj).astype(int), frozen(logdets[ii]), frozen(vals), frozen(vecs))
 
+    @cached_property
+    def eigvecs_t(self) -> np.ndarray:
+        """``(P, D, D)`` the ``Vᵀ``, contiguous (the projection ``Vᵀd`` is a batched matmul)."""
+        return frozen(np.swapaxes(self.eigvecs, 1, 2))
+
 
 @dataclass(frozen=True, eq=False)
 class ScaledCovariances:
@@ -154,8 +160,9 @@ class GaussianMixture:
         w = np.asarray(weights, dtype=float)
         m = np.asarray(means, dtype=float)
         if validate:
-            w = as_finite_array(w, "weights")
-            m = as_finite_array(m, "means")
+            # Copies: the mixture freezes its arrays and must not freeze (or alias) the caller's.
+            w = as_finite_array(w, "weights").copy()
+            m = as_finite_array(m, "means").copy()
             if w.ndim not in (1, 2):
                 raise InvalidInputError(f"weights must be (K,) or (B, K), got shape {w.shape}")
             if m.shape[:-1] != w.shape:
@@ -169,7 +176,7 @@ class GaussianMixture:
                 raise InvalidInputError(f"weights must sum to 1, got {np.ravel(total)[:3]}")
             w = w / total
             if cov is not None:
-                cov = as_finite_array(cov, "covariances")
+                cov = as_finite_array(cov, "covariances").copy()
                 d = m.shape[-1]
                 if cov.shape != m.shape + (d,):
                     raise InvalidInputError(
@@ -340,6 +347,8 @@ class GaussianMixture:
         sol_s = np.linalg.solve(tot, np.broadcast_to(sig_s[..., None, :, :], tot.shape))
         covs = cov @ sol_s
         covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+        # A batched expert on an unbatched mixture: give every batch element its covariances.
+        covs = np.broadcast_to(covs, means.shape + (d,))
         maha, logdet = _maha_logdet(diff[..., None, :], chol)
         with np.errstate(divide="ignore"):
             logw = np.log(self._weights) + gaussian_logpdf(maha[..., 0], logdet, d)
@@ -360,10 +369,11 @@ class StudentTMixture:
     __slots__ = ("_weights", "_locations", "_scales", "_dofs", "_chol")
 
     def __init__(self, weights, locations, scales, dofs):
-        w = as_finite_array(weights, "weights", ndim=1)
-        m = as_finite_array(locations, "locations", ndim=2)
-        s = as_finite_array(scales, "scales", ndim=3)
-        v = as_finite_array(dofs, "dofs", ndim=1)
+        # Copies: the mixture freezes its arrays and must not freeze (or alias) the caller's.
+        w = as_finite_array(weights, "weights", ndim=1).copy()
+        m = as_finite_array(locations, "locations", ndim=2).copy()
+        s = as_finite_array(scales, "scales", ndim=3).copy()
+        v = as_finite_array(dofs, "dofs", ndim=1).copy()
         k, d = m.shape
         if w.shape != (k,) or v.shape != (k,) or s.shape != (k, d, d):
             raise InvalidInputError(

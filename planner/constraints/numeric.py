@@ -1,0 +1,123 @@
+"""A user-defined constraint given as a numeric function and its Jacobian (a CasADi Callback)."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from models.errors import InvalidInputError
+
+from .base import Constraint, ConstraintRows
+
+__all__ = ["NumericConstraint", "NumericCallback"]
+
+
+class _Evaluator:
+    """Evaluates ``fun`` and ``jac`` with a one-point cache (IPOPT asks for both at the same x)."""
+
+    def __init__(self, fun, jac, fun_and_jac):
+        self.fun, self.jac, self.fun_and_jac = fun, jac, fun_and_jac
+        self._x = None
+        self._f = self._j = None
+
+    def _refresh(self, x: np.ndarray, need_jac: bool) -> None:
+        if self._x is not None and np.array_equal(x, self._x) and (self._j is not None or not need_jac):
+            return
+        if self.fun_and_jac is not None:
+            f, j = self.fun_and_jac(x)
+        else:
+            f = self.fun(x)
+            j = self.jac(x) if need_jac else None
+        self._x, self._f, self._j = x.copy(), np.asarray(f, dtype=float).ravel(), None if j is None else np.asarray(j, dtype=float)
+
+    def value(self, x):
+        self._refresh(x, need_jac=False)
+        return self._f
+
+    def jacobian(self, x):
+        self._refresh(x, need_jac=True)
+        return self._j
+
+
+class _JacobianCallback(ca.Callback):
+    def __init__(self, name, evaluator, n_in, n_out, opts):
+        ca.Callback.__init__(self)
+        self.evaluator, self.n_in_, self.n_out_ = evaluator, n_in, n_out
+        self.construct(name, opts)
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n_in_, 1) if i == 0 else ca.Sparsity.dense(self.n_out_, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.n_out_, self.n_in_)
+
+    def eval(self, arg):
+        return [ca.DM(self.evaluator.jacobian(np.asarray(arg[0], dtype=float).ravel()))]
+
+
+class NumericCallback(ca.Callback):
+    """``x (n_in,) -> f(x) (n_out,)`` as a CasADi function with a user Jacobian.
+
+    It has no Hessian: an NLP containing it must use IPOPT's
+    ``hessian_approximation="limited-memory"``. The Jacobian callback is kept
+    as an attribute so it is not garbage-collected while CasADi uses it.
+    """
+
+    def __init__(self, name: str, n_in: int, n_out: int, fun=None, jac=None, fun_and_jac=None, opts=None):
+        ca.Callback.__init__(self)
+        if fun_and_jac is None and (fun is None or jac is None):
+            raise InvalidInputError("NumericCallback needs fun and jac, or fun_and_jac")
+        self.evaluator = _Evaluator(fun, jac, fun_and_jac)
+        self.n_in_, self.n_out_ = int(n_in), int(n_out)
+        self._jac_cb = None
+        self.construct(name, dict(opts or {}))
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n_in_, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.n_out_, 1)
+
+    def eval(self, arg):
+        return [ca.DM(self.evaluator.value(np.asarray(arg[0], dtype=float).ravel()))]
+
+    def has_jacobian(self, *args):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac_cb = _JacobianCallback(name, self.evaluator, self.n_in_, self.n_out_, opts)
+        return self._jac_cb
+
+
+class NumericConstraint(Constraint):
+    """``lb <= fun(x) <= ub`` with ``fun`` a numpy function and ``jac`` its Jacobian ``(n_out, n_in)``.
+
+    Either pass ``fun`` and ``jac``, or ``fun_and_jac(x) -> (f, J)`` when both
+    come from one computation (e.g. collision distances and their gradients).
+    """
+
+    exact_hessian = False
+
+    def __init__(self, n_in: int, n_out: int, lb, ub, fun: Callable | None = None, jac: Callable | None = None,
+                 fun_and_jac: Callable | None = None, name: str = "numeric"):
+        self.name = name
+        self.callback = NumericCallback(name, n_in, n_out, fun, jac, fun_and_jac)
+        self.lb = np.broadcast_to(np.asarray(lb, dtype=float), (int(n_out),)).copy()
+        self.ub = np.broadcast_to(np.asarray(ub, dtype=float), (int(n_out),)).copy()
+
+    def rows(self, x):
+        return ConstraintRows(self.callback(x), self.lb, self.ub)

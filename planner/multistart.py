@@ -1,0 +1,140 @@
+"""Multi-start IPOPT: maximise ``log p̃(x)`` under the feasibility constraints from many seeds."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from models._validation import as_finite_array
+from models.errors import InvalidInputError
+
+from .constraints.base import Constraint
+from .target import Target
+
+__all__ = ["LocalSolution", "MultiStartSolver", "SUCCESS_STATUSES", "IPOPT_QUIET"]
+
+#: IPOPT return statuses that count as converged.
+SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+IPOPT_QUIET = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
+
+
+@dataclass(frozen=True)
+class LocalSolution:
+    """The result of one IPOPT run from one start.
+
+    Attributes:
+        x: the optimum reached; start: where the run began.
+        log_target: ``log p̃(x)``.
+        status: IPOPT's return status; iterations: its iteration count.
+        converged: ``status`` is one of :data:`SUCCESS_STATUSES`.
+        margin: ``min`` over constraint rows of the slack to their bounds
+            (``>= 0`` means every row of the NLP is satisfied), ``inf`` if none.
+        seconds: wall time of the run.
+    """
+
+    x: np.ndarray
+    start: np.ndarray
+    log_target: float
+    status: str
+    iterations: int
+    converged: bool
+    margin: float
+    seconds: float
+
+
+class MultiStartSolver:
+    """``max_x log p̃(x; p)`` s.t. ``low <= x <= high`` and every constraint, built once.
+
+    The NLP has the target's parameters ``p`` as IPOPT parameters, so the same
+    solver serves every refit of the policy. With a ``casadi.Callback`` among
+    the constraints (``exact_hessian = False``) the limited-memory Hessian is
+    used; otherwise the exact Hessian of the CasADi expression.
+
+    Args:
+        target: the log target.
+        constraints: feasibility constraints.
+        low, high: box bounds on ``x`` (the query region).
+        max_iter, tol: IPOPT options.
+        hessian: ``"auto"``, ``"exact"`` or ``"limited-memory"``.
+        options: extra IPOPT / nlpsol options.
+    """
+
+    def __init__(
+        self,
+        target: Target,
+        constraints: Sequence[Constraint] = (),
+        low=None,
+        high=None,
+        *,
+        max_iter: int = 200,
+        tol: float = 1e-8,
+        hessian: str = "auto",
+        options: dict | None = None,
+    ):
+        self.target = target
+        self.constraints = tuple(constraints)
+        d = target.dim
+        self.low = np.full(d, -np.inf) if low is None else as_finite_array(low, "low", ndim=1)
+        self.high = np.full(d, np.inf) if high is None else as_finite_array(high, "high", ndim=1)
+        if self.low.shape != (d,) or self.high.shape != (d,) or np.any(self.high <= self.low):
+            raise InvalidInputError(f"low and high must be ({d},) with high > low")
+        x = ca.MX.sym("x", d)
+        p = ca.MX.sym("p", target.n_params)
+        rows = [c.rows(x) for c in self.constraints]
+        g = ca.vertcat(*[r.g for r in rows]) if rows else ca.MX(0, 1)
+        self.lbg = np.concatenate([r.lb for r in rows]) if rows else np.zeros(0)
+        self.ubg = np.concatenate([r.ub for r in rows]) if rows else np.zeros(0)
+        if hessian == "auto":
+            hessian = "exact" if all(c.exact_hessian for c in self.constraints) else "limited-memory"
+        if hessian not in ("exact", "limited-memory"):
+            raise InvalidInputError(f"hessian must be 'auto', 'exact' or 'limited-memory', got {hessian!r}")
+        self.hessian = hessian
+        opts = dict(IPOPT_QUIET)
+        opts.update({"ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol), "ipopt.hessian_approximation": hessian})
+        opts.update(options or {})
+        f = -target.function(x, p)
+        self._solver = ca.nlpsol("query", "ipopt", {"x": x, "p": p, "f": f, "g": g}, opts)
+        self._g = ca.Function("g", [x], [g])
+
+    def constraint_margin(self, x) -> float:
+        """``min`` slack of the NLP's constraint rows at ``x`` (bounds on ``x`` included)."""
+        x = np.asarray(x, dtype=float)
+        slack = [np.min(x - self.low), np.min(self.high - x)]
+        if self.lbg.size:
+            gv = np.asarray(self._g(x)).ravel()
+            slack.append(np.min(gv - self.lbg))
+            slack.append(np.min(self.ubg - gv))
+        return float(np.min(slack))
+
+    def solve(self, starts, p: np.ndarray | None = None) -> list[LocalSolution]:
+        """One IPOPT run per start ``(S, D)``; starts are clipped into the box."""
+        starts = np.atleast_2d(as_finite_array(starts, "starts"))
+        if starts.shape[1] != self.target.dim:
+            raise InvalidInputError(f"starts must have {self.target.dim} columns, got shape {starts.shape}")
+        p = self.target.parameters() if p is None else np.asarray(p, dtype=float)
+        out = []
+        for s in starts:
+            x0 = np.clip(s, self.low, self.high)
+            t0 = time.perf_counter()
+            sol = self._solver(x0=x0, p=p, lbx=self.low, ubx=self.high, lbg=self.lbg, ubg=self.ubg)
+            stats = self._solver.stats()
+            x = np.asarray(sol["x"]).ravel()
+            status = str(stats.get("return_status", "unknown"))
+            out.append(
+                LocalSolution(
+                    x=x,
+                    start=x0,
+                    log_target=float(-sol["f"]),
+                    status=status,
+                    iterations=int(stats.get("iter_count", -1)),
+                    converged=status in SUCCESS_STATUSES,
+                    margin=self.constraint_margin(x),
+                    seconds=time.perf_counter() - t0,
+                )
+            )
+        return out

@@ -1,0 +1,72 @@
+"""The query problem of each task kind: which terms, which constraints, which exact check."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from models.errors import InvalidInputError
+
+from .constraints.base import Constraint
+from .constraints.rectangles import BoxClearance
+from .terms.base import Term
+from .terms.information_density import InformationDensity
+from .terms.region_prior import RegionPrior
+
+__all__ = ["Problem", "point2d_problem", "build_problem"]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """The pieces a :class:`~planner.query.QueryPlanner` is built from.
+
+    Attributes:
+        terms, constraints: of the NLP.
+        low, high: the query region.
+        feasibility: exact check ``x -> margin`` independent of the NLP (``>= 0`` is feasible).
+    """
+
+    terms: Sequence[Term]
+    constraints: Sequence[Constraint]
+    low: np.ndarray
+    high: np.ndarray
+    feasibility: Callable[[np.ndarray], float] | None = None
+
+
+def point2d_problem(task, policy, beta: float = 1.0) -> Problem:
+    """``H2(p_ep(u|x)) + β log p_sim(x)`` on the task's region, outside every obstacle.
+
+    The NLP keeps ``task.query_margin`` of clearance from every rectangle
+    (smooth signed distance); the exact check is the task's own exact signed
+    distance and region test.
+    """
+    terms = [InformationDensity(policy, part="epistemic"), RegionPrior(task.low, task.high, beta=beta)]
+    constraints = []
+    if task.obstacles:
+        constraints.append(
+            BoxClearance(
+                [o.center for o in task.obstacles], [o.half_size for o in task.obstacles], margin=task.query_margin
+            )
+        )
+
+    def feasibility(x: np.ndarray) -> float:
+        x = np.asarray(x, dtype=float)
+        inside = float(min(np.min(x - task.low), np.min(task.high - x)))
+        clear = float(task.clearance(x)) - task.query_margin if task.obstacles else np.inf
+        return min(inside, clear)
+
+    return Problem(terms, constraints, np.asarray(task.low), np.asarray(task.high), feasibility)
+
+
+def build_problem(task, policy, **options) -> Problem:
+    """Dispatch on ``task.kind``."""
+    kind = getattr(task, "kind", None)
+    if kind == "point2d":
+        return point2d_problem(task, policy, **options)
+    if kind == "panda":
+        from .panda_problem import panda_problem
+
+        return panda_problem(task, policy, **options)
+    raise InvalidInputError(f"no query problem for task kind {kind!r}")

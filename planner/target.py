@@ -1,0 +1,98 @@
+"""The unnormalised log target ``log p̃(x) = Σ_t term_t(x)`` assembled from terms."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from models._validation import as_finite_array
+from models.errors import InvalidInputError
+
+from .terms.base import Term
+
+__all__ = ["Target"]
+
+
+class Target:
+    """``log p̃(x; p) = Σ_t term_t(x; p_t)`` as one CasADi function ``f(x, p)``.
+
+    The parameter vector ``p`` is the concatenation of the terms' parameters;
+    :meth:`parameters` reads their current values (e.g. after a refit), so the
+    symbolic function is built once (:attr:`function`) and every numeric
+    evaluation — maps, tests, baselines — goes through it.
+
+    Args:
+        terms: the additive terms.
+        dim: dimension of the query space.
+    """
+
+    def __init__(self, terms: Sequence[Term], dim: int):
+        if not terms:
+            raise InvalidInputError("a target needs at least one term")
+        for t in terms:
+            if not isinstance(t, Term):
+                raise InvalidInputError(f"every term must be a planner.terms.Term, got {type(t).__name__}")
+        self.terms = tuple(terms)
+        self.dim = int(dim)
+        sizes = [t.n_params for t in self.terms]
+        self._offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        x = ca.SX.sym("x", self.dim)
+        p = ca.SX.sym("p", int(self._offsets[-1]))
+        parts = [t.expression(x, p[self._offsets[i] : self._offsets[i + 1]]) for i, t in enumerate(self.terms)]
+        for t, e in zip(self.terms, parts):
+            if e.shape != (1, 1):
+                raise InvalidInputError(f"term {t.name!r} must be a scalar expression, got shape {e.shape}")
+        self.x_sym, self.p_sym = x, p
+        self.expr = ca.sum1(ca.vertcat(*parts))
+        self.function = ca.Function("log_target", [x, p], [self.expr], ["x", "p"], ["log_target"])
+        self.breakdown_function = ca.Function("log_target_terms", [x, p], [ca.vertcat(*parts)])
+        self._grad = ca.Function("log_target_grad", [x, p], [ca.gradient(self.expr, x)])
+
+    @property
+    def n_params(self) -> int:
+        return int(self._offsets[-1])
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.terms)
+
+    def parameters(self) -> np.ndarray:
+        """The current numeric parameter vector of every term, concatenated."""
+        if not self.terms:
+            return np.zeros(0)
+        vals = [np.asarray(t.parameters(), dtype=float).ravel() for t in self.terms]
+        for t, v in zip(self.terms, vals):
+            if v.size != t.n_params:
+                raise InvalidInputError(f"term {t.name!r} returned {v.size} parameters, expected {t.n_params}")
+        p = np.concatenate(vals) if vals else np.zeros(0)
+        if not np.all(np.isfinite(p)):
+            raise InvalidInputError("the target's parameters contain NaN or infinity")
+        return p
+
+    def _points(self, X) -> np.ndarray:
+        X = as_finite_array(X, "X")
+        X = np.atleast_2d(X)
+        if X.shape[1] != self.dim:
+            raise InvalidInputError(f"points must have {self.dim} columns, got shape {X.shape}")
+        return X
+
+    def evaluate(self, X, p: np.ndarray | None = None) -> np.ndarray:
+        """``log p̃`` at points ``(N, D)``; ``p`` defaults to :meth:`parameters`."""
+        X = self._points(X)
+        p = self.parameters() if p is None else p
+        return np.asarray(self.function.map(X.shape[0])(X.T, p)).ravel()
+
+    def evaluate_terms(self, X, p: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Each term's value at points ``(N, D)``."""
+        X = self._points(X)
+        p = self.parameters() if p is None else p
+        vals = np.asarray(self.breakdown_function.map(X.shape[0])(X.T, p))
+        return {t.name: vals[i] for i, t in enumerate(self.terms)}
+
+    def gradient(self, X, p: np.ndarray | None = None) -> np.ndarray:
+        """``∇_x log p̃`` at points ``(N, D)`` (exact, by CasADi AD)."""
+        X = self._points(X)
+        p = self.parameters() if p is None else p
+        return np.asarray(self._grad.map(X.shape[0])(X.T, p)).T

@@ -1,0 +1,39 @@
+"""The interface every term of ``log p̃(x)`` implements."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Term"]
+
+
+class Term(ABC):
+    """One additive term of the unnormalised log target ``log p̃(x) = Σ_t term_t(x; p_t)``.
+
+    A term yields a CasADi expression of the query point ``x`` and of its own
+    numeric parameters ``p`` (e.g. the policy's mixture parameters). Keeping
+    the parameters symbolic lets a planner build its NLP once and reuse it
+    after every refit: only :meth:`parameters` changes.
+
+    Subclasses implement :meth:`expression`; those with parameters also
+    override :attr:`n_params` and :meth:`parameters`.
+    """
+
+    #: short name used in breakdowns and JSON.
+    name: str = "term"
+
+    @property
+    def n_params(self) -> int:
+        """Length of the parameter vector this term reads."""
+        return 0
+
+    def parameters(self) -> np.ndarray:
+        """Current numeric values of the parameters, ``(n_params,)``."""
+        return np.zeros(0)
+
+    @abstractmethod
+    def expression(self, x: ca.SX, p: ca.SX) -> ca.SX:
+        """The term as a scalar CasADi expression of ``x (Dx,)`` and ``p (n_params,)``."""

@@ -1,0 +1,55 @@
+"""The 2D task as seen by the active-learning loop: teacher, held-out evaluation, random starts."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from models.poe import LinearTracker
+from robot.demonstration import Demonstration
+from robot.point2d.rollout import rollout, success_rate
+from robot.point2d.teacher import PointTeacher
+from robot.tasks.point2d import Point2DTask
+
+__all__ = ["Point2DWorld"]
+
+
+class Point2DWorld:
+    """Everything the loop needs from the simulated 2D world.
+
+    Args:
+        task: the task.
+        seed: seeds the teacher's velocity noise.
+    """
+
+    def __init__(self, task: Point2DTask, seed: int = 0):
+        self.task = task
+        self.teacher = PointTeacher(task, seed=seed)
+
+    @property
+    def dim(self) -> int:
+        return 2
+
+    def initial_starts(self) -> np.ndarray:
+        return np.asarray(self.task.starts)
+
+    def held_out_starts(self) -> np.ndarray:
+        return self.task.held_out_starts()
+
+    def demonstrate(self, start) -> Demonstration:
+        return self.teacher.demonstrate(np.asarray(start, dtype=float))
+
+    def random_start(self, rng: np.random.Generator) -> np.ndarray:
+        """A uniformly random feasible start (the paper's random baseline)."""
+        return self.task.sample_free(1, rng)[0]
+
+    def stabilizer(self) -> LinearTracker:
+        """The LQR tracker toward the goal (``x_{t+1} = x_t + dt u``)."""
+        return LinearTracker(self.task.goal_position, self.task.dt)
+
+    def success_rate(self, policy, starts=None) -> float:
+        """Fraction of successful mean-action rollouts of ``policy`` from the held-out starts."""
+        starts = self.held_out_starts() if starts is None else starts
+        return success_rate(self.task, policy, starts, mode="mean")
+
+    def rollout(self, policy, start, **kw):
+        return rollout(self.task, policy, start, **kw)

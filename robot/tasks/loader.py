@@ -1,0 +1,86 @@
+"""Load a task by built-in name or from a TOML file, dispatching on its ``kind``."""
+
+from __future__ import annotations
+
+import importlib
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from models.errors import TaskError
+
+__all__ = ["TASK_KINDS", "ALIASES", "builtin_task_names", "load_task"]
+
+#: ``kind`` -> ``"module:Class"``; the class provides ``from_dict(data, source)``.
+#: Imported lazily so that a kind's heavy dependencies load only when used.
+TASK_KINDS: dict[str, str] = {
+    "point2d": "robot.tasks.point2d:Point2DTask",
+    "panda": "robot.tasks.panda:PandaTask",
+}
+
+#: Short names of built-in task files.
+ALIASES: dict[str, str] = {"panda": "panda_box"}
+
+
+def builtin_task_names() -> list[str]:
+    """Names accepted by :func:`load_task` without a path (file stems and aliases)."""
+    stems = {p.name[: -len(".toml")] for p in resources.files(__package__).iterdir()
+             if p.name.endswith(".toml")}
+    return sorted(stems | {a for a, target in ALIASES.items() if target in stems})
+
+
+def _resolve(name_or_path: str | Path) -> tuple[Any, str]:
+    """Return a readable file (package resource or path) and its display name."""
+    if isinstance(name_or_path, str):
+        stem = ALIASES.get(name_or_path, name_or_path)
+        res = resources.files(__package__) / f"{stem}.toml"
+        if "/" not in stem and "\\" not in stem and res.is_file():
+            return res, f"{stem}.toml"
+        if name_or_path in ALIASES:
+            raise TaskError(
+                f"task {name_or_path!r} is an alias of {stem!r}, but robot/tasks/{stem}.toml "
+                f"is missing; built-in tasks: {', '.join(builtin_task_names())}"
+            )
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise TaskError(
+            f"task file {str(path)!r} not found; built-in tasks: {', '.join(builtin_task_names())}"
+        )
+    return path, str(path)
+
+
+def load_task(name_or_path: str | Path) -> Any:
+    """Load a task.
+
+    Args:
+        name_or_path: a built-in name (``"reach2d"``, ``"panda"`` = ``"panda_box"``),
+            resolved to ``robot/tasks/<name>.toml``, or a path to a TOML file.
+
+    Returns:
+        The task object built by ``TASK_KINDS[data["kind"]].from_dict(data, source)``.
+
+    Raises:
+        TaskError: the file is missing or is not valid TOML, ``kind`` is missing
+            or unknown, or the task's own validation fails.
+    """
+    file, source = _resolve(name_or_path)
+    try:
+        data = tomllib.loads(file.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise TaskError(f"{source}: invalid TOML: {e}") from e
+    kind = data.get("kind")
+    if kind is None:
+        raise TaskError(f"{source}: missing key 'kind' (one of: {', '.join(sorted(TASK_KINDS))})")
+    if kind not in TASK_KINDS:
+        raise TaskError(
+            f"{source}: unknown kind {kind!r} (known kinds: {', '.join(sorted(TASK_KINDS))})"
+        )
+    module_name, _, class_name = TASK_KINDS[kind].partition(":")
+    try:
+        cls = getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError) as e:
+        raise TaskError(
+            f"{source}: task kind {kind!r} needs {TASK_KINDS[kind]}, which failed to import: {e}"
+        ) from e
+    return cls.from_dict(data, source)

@@ -1,0 +1,572 @@
+"""The 2D point-reaching task: a region, a goal and axis-aligned rectangular obstacles.
+
+A task is read from a TOML table (see ``robot/tasks/reach2d.toml``)::
+
+    name = "reach2d"
+    kind = "point2d"
+    dt = 0.05
+    [region]
+    low  = [-1.0, -1.0]
+    high = [ 1.0,  1.0]
+    [goal]
+    position  = [0.8, 0.0]
+    tolerance = 0.05
+    [[obstacles]]
+    center    = [0.0, 0.3]
+    half_size = [0.1, 0.3]
+    [demonstrations]
+    starts = [[-0.9, 0.8], [-0.9, -0.8]]
+    # optional tables, with their defaults:
+    [teacher]
+    margin = 0.05            # obstacle inflation used by the teacher's planner
+    speed = 0.5              # cruise speed of the teacher's velocity command
+    noise = 0.0              # std of Gaussian noise added to the teacher's command
+    approach_radius = 0.2    # the command slows down linearly inside this distance
+    [rollout]
+    max_time = 10.0          # seconds before a rollout is declared a timeout
+    max_speed = 1.0          # per-axis actuator limit |u_i| <= max_speed
+    [query]
+    margin = 0.05            # clearance a query must keep from the obstacles
+    [held_out]
+    n = 50
+    seed = 0
+    min_goal_distance = 0.3
+
+Unknown keys are rejected. Every validation error is a :class:`TaskError`
+that names the offending key.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from models.errors import InfeasibleError, InvalidInputError, TaskError
+
+__all__ = [
+    "Rectangle",
+    "Region",
+    "TeacherConfig",
+    "RolloutConfig",
+    "HeldOutConfig",
+    "Point2DTask",
+]
+
+_Vec2 = tuple[float, float]
+
+
+# ----------------------------------------------------------------------------- geometry
+
+
+@dataclass(frozen=True)
+class Rectangle:
+    """An axis-aligned rectangle ``{x : |x - c|_i <= h_i}``.
+
+    Attributes:
+        center: ``c``, the centre.
+        half_size: ``h``, positive half extents along x and y.
+    """
+
+    center: _Vec2
+    half_size: _Vec2
+
+    def signed_distance(self, x: np.ndarray) -> np.ndarray:
+        r"""Exact Euclidean signed distance, negative inside.
+
+        With :math:`q = |x - c| - h` (componentwise),
+
+        .. math::
+            d(x) = \lVert \max(q, 0) \rVert_2 + \min(\max(q_x, q_y), 0).
+
+        Args:
+            x: ``(N, 2)`` points.
+
+        Returns:
+            ``(N,)`` signed distances.
+        """
+        q = np.abs(x - np.asarray(self.center)) - np.asarray(self.half_size)
+        outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+        inside = np.minimum(q.max(axis=-1), 0.0)
+        return outside + inside
+
+    def inflated(self, margin: float) -> Rectangle:
+        """The rectangle grown by ``margin`` on every side (a box, not a rounded box)."""
+        h = self.half_size
+        return Rectangle(self.center, (h[0] + margin, h[1] + margin))
+
+    def corners(self) -> np.ndarray:
+        """``(4, 2)`` corners, counter-clockwise from the lower left."""
+        c, h = np.asarray(self.center), np.asarray(self.half_size)
+        return c + h * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class Region:
+    """The box ``[low, high]`` where the policy must generalise (also the query space)."""
+
+    low: _Vec2
+    high: _Vec2
+
+    def contains(self, x: np.ndarray) -> np.ndarray:
+        """``(N,)`` mask of the points of ``x`` ``(N, 2)`` inside the closed box."""
+        return np.all((x >= np.asarray(self.low)) & (x <= np.asarray(self.high)), axis=-1)
+
+    @property
+    def area(self) -> float:
+        return float(np.prod(np.subtract(self.high, self.low)))
+
+
+# ----------------------------------------------------------------------------- options
+
+
+@dataclass(frozen=True)
+class TeacherConfig:
+    """Options of the simulated teacher (``[teacher]`` table)."""
+
+    margin: float = 0.05
+    speed: float = 0.5
+    noise: float = 0.0
+    approach_radius: float = 0.2
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """Options of policy rollouts (``[rollout]`` table)."""
+
+    max_time: float = 10.0
+    max_speed: float = 1.0
+
+
+@dataclass(frozen=True)
+class HeldOutConfig:
+    """The fixed held-out starts used for evaluation (``held_out`` table)."""
+
+    n: int = 50
+    seed: int = 0
+    min_goal_distance: float = 0.3
+
+
+# ----------------------------------------------------------------------------- task
+
+
+@dataclass(frozen=True)
+class Point2DTask:
+    """A point in the plane must reach ``goal`` from anywhere in ``region``, avoiding obstacles.
+
+    The state is the position ``x = (p_x, p_y)`` and the action the commanded
+    velocity ``u = (v_x, v_y)``, both of dimension 2.
+
+    Attributes:
+        name: task name.
+        dt: control period of demonstrations and rollouts, seconds.
+        region: where the policy must generalise.
+        goal: goal position.
+        goal_tolerance: the goal is reached when ``||x - goal|| <= goal_tolerance``.
+        obstacles: the (real, not inflated) rectangles.
+        demonstration_starts: starts of the initial demonstrations.
+        teacher: teacher options.
+        rollout: rollout options.
+        query_margin: clearance a query must keep from every obstacle.
+        held_out: configuration of :meth:`held_out_starts`.
+        source: where the task was read from (for messages only).
+    """
+
+    kind: ClassVar[str] = "point2d"
+    state_dim: ClassVar[int] = 2
+    action_dim: ClassVar[int] = 2
+
+    name: str
+    dt: float
+    region: Region
+    goal: _Vec2
+    goal_tolerance: float
+    obstacles: tuple[Rectangle, ...]
+    demonstration_starts: tuple[_Vec2, ...]
+    teacher: TeacherConfig = TeacherConfig()
+    rollout: RolloutConfig = RolloutConfig()
+    query_margin: float = 0.05
+    held_out: HeldOutConfig = HeldOutConfig()
+    source: str = field(default="", compare=False)
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "<dict>") -> Point2DTask:
+        """Validate a parsed TOML table and build the task.
+
+        Args:
+            data: the parsed table (see the module docstring for the schema).
+            source: a file name or description used in error messages.
+
+        Raises:
+            TaskError: a key is unknown, missing, of the wrong type or length,
+                non-finite, or the geometry is inconsistent (goal or start
+                inside an obstacle or outside the region, ``low >= high`` ...).
+        """
+        return _Parser(source).task(data)
+
+    def to_dict(self) -> dict:
+        """The TOML-shaped table; ``Point2DTask.from_dict(t.to_dict()) == t``."""
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "dt": self.dt,
+            "region": {"low": list(self.region.low), "high": list(self.region.high)},
+            "goal": {"position": list(self.goal), "tolerance": self.goal_tolerance},
+            "obstacles": [
+                {"center": list(o.center), "half_size": list(o.half_size)} for o in self.obstacles
+            ],
+            "demonstrations": {"starts": [list(s) for s in self.demonstration_starts]},
+            "teacher": asdict(self.teacher),
+            "rollout": asdict(self.rollout),
+            "query": {"margin": self.query_margin},
+            "held_out": asdict(self.held_out),
+        }
+
+    # ------------------------------------------------------------------ arrays
+
+    @property
+    def low(self) -> np.ndarray:
+        """``(2,)`` lower corner of the region."""
+        return np.array(self.region.low)
+
+    @property
+    def high(self) -> np.ndarray:
+        """``(2,)`` upper corner of the region."""
+        return np.array(self.region.high)
+
+    @property
+    def goal_position(self) -> np.ndarray:
+        """``(2,)`` goal."""
+        return np.array(self.goal)
+
+    @property
+    def starts(self) -> np.ndarray:
+        """``(n, 2)`` starts of the initial demonstrations."""
+        return np.array(self.demonstration_starts, dtype=float).reshape(-1, 2)
+
+    # ------------------------------------------------------------------ geometry
+
+    def signed_distance(self, x: np.ndarray) -> np.ndarray:
+        """Exact signed distance of each point to each obstacle (negative inside).
+
+        Args:
+            x: ``(N, 2)`` points, or one ``(2,)`` point.
+
+        Returns:
+            ``(N, n_obstacles)`` (or ``(n_obstacles,)`` for one point).
+        """
+        pts, single = _points(x)
+        d = np.zeros((len(pts), 0))
+        if self.obstacles:
+            d = np.stack([o.signed_distance(pts) for o in self.obstacles], axis=-1)
+        return d[0] if single else d
+
+    def clearance(self, x: np.ndarray) -> np.ndarray | float:
+        r"""Distance to the nearest obstacle, :math:`\min_j d_j(x)` (``+inf`` without obstacles).
+
+        Args:
+            x: ``(N, 2)`` points, or one ``(2,)`` point.
+
+        Returns:
+            ``(N,)`` clearances, or a float for one point.
+        """
+        pts, single = _points(x)
+        d = self.signed_distance(pts)
+        c = d.min(axis=1) if d.shape[1] else np.full(len(pts), np.inf)
+        return float(c[0]) if single else c
+
+    def is_free(self, x: np.ndarray, margin: float = 0.0) -> np.ndarray | bool:
+        """Inside the region and at least ``margin`` away from every obstacle.
+
+        Args:
+            x: ``(N, 2)`` points, or one ``(2,)`` point.
+            margin: required clearance.
+
+        Returns:
+            ``(N,)`` mask, or a bool for one point.
+        """
+        pts, single = _points(x)
+        ok = self.region.contains(pts) & (self.clearance(pts) >= margin)
+        return bool(ok[0]) if single else ok
+
+    def distance_to_goal(self, x: np.ndarray) -> np.ndarray | float:
+        """Euclidean distance to the goal, ``(N,)`` or a float for one point."""
+        pts, single = _points(x)
+        d = np.linalg.norm(pts - self.goal_position, axis=1)
+        return float(d[0]) if single else d
+
+    def reached(self, x: np.ndarray) -> np.ndarray | bool:
+        """``||x - goal|| <= goal_tolerance``, ``(N,)`` or a bool for one point."""
+        d = self.distance_to_goal(x)
+        if isinstance(d, np.ndarray):
+            return d <= self.goal_tolerance
+        return bool(d <= self.goal_tolerance)
+
+    def sample_free(
+        self, n: int, rng: np.random.Generator, margin: float | None = None
+    ) -> np.ndarray:
+        """``n`` points drawn uniformly from ``{x in region : clearance(x) >= margin}``.
+
+        Rejection sampling from the uniform distribution on the region, so the
+        result is exactly uniform on the free set.
+
+        Args:
+            n: number of points.
+            rng: random generator.
+            margin: required clearance (default :attr:`query_margin`).
+
+        Raises:
+            InfeasibleError: the free set is (numerically) empty.
+        """
+        if n < 0:
+            raise InvalidInputError(f"sample_free: n must be >= 0, got {n}")
+        margin = self.query_margin if margin is None else float(margin)
+        out: list[np.ndarray] = []
+        have, drawn = 0, 0
+        batch = max(64, 2 * n)
+        while have < n:
+            x = rng.uniform(self.low, self.high, size=(batch, 2))
+            ok = x[self.is_free(x, margin)]
+            out.append(ok)
+            have += len(ok)
+            drawn += batch
+            if have == 0 and drawn >= 100_000:
+                raise InfeasibleError(
+                    f"task {self.name!r}: no free point with clearance >= {margin} "
+                    f"in {drawn} uniform draws from the region"
+                )
+        return np.concatenate(out)[:n] if out else np.zeros((0, 2))
+
+    def held_out_starts(self, n: int | None = None, seed: int | None = None) -> np.ndarray:
+        """A fixed, deterministic set of evaluation starts.
+
+        Points are drawn uniformly in the region (generator seeded with
+        ``seed``) and kept, in draw order, when their clearance is at least
+        ``teacher.margin``, their distance to the goal exceeds
+        ``held_out.min_goal_distance`` and the teacher's planner finds a path
+        from them to the goal.
+
+        Args:
+            n: number of starts (default ``held_out.n``).
+            seed: seed (default ``held_out.seed``).
+
+        Returns:
+            ``(n, 2)`` read-only array; the same for the same ``(task, n, seed)``.
+        """
+        n = self.held_out.n if n is None else int(n)
+        seed = self.held_out.seed if seed is None else int(seed)
+        return _held_out_starts(self, n, seed)
+
+
+def _points(x: Any) -> tuple[np.ndarray, bool]:
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim == 1 and arr.shape == (2,):
+        return arr[None, :], True
+    if arr.ndim == 2 and arr.shape[1] == 2:
+        return arr, False
+    raise InvalidInputError(f"expected points of shape (N, 2) or (2,), got {arr.shape}")
+
+
+@functools.lru_cache(maxsize=32)
+def _held_out_starts(task: Point2DTask, n: int, seed: int) -> np.ndarray:
+    from robot.point2d.teacher import VisibilityPlanner  # lazy: robot.point2d imports this module
+
+    planner = VisibilityPlanner(task, task.teacher.margin)
+    rng = np.random.default_rng(seed)
+    kept: list[np.ndarray] = []
+    drawn = 0
+    while len(kept) < n:
+        x = rng.uniform(task.low, task.high, size=(max(64, n), 2))
+        drawn += len(x)
+        mask = task.is_free(x, task.teacher.margin) & (
+            task.distance_to_goal(x) > task.held_out.min_goal_distance
+        )
+        for p in x[mask]:
+            if len(kept) < n and planner.has_path(p):
+                kept.append(p)
+        if not kept and drawn >= 100_000:
+            raise InfeasibleError(
+                f"task {task.name!r}: no feasible held-out start found in {drawn} draws"
+            )
+    out = np.array(kept)
+    out.setflags(write=False)
+    return out
+
+
+# ----------------------------------------------------------------------------- parsing
+
+
+_TOP_KEYS = {"name", "kind", "dt", "region", "goal", "obstacles", "demonstrations",
+             "teacher", "rollout", "query", "held_out"}
+
+
+class _Parser:
+    """Validates a TOML table; every error names ``source`` and the offending key."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, msg: str) -> TaskError:
+        return TaskError(f"{self.source}: {msg}")
+
+    def table(self, data: Any, key: str, allowed: set[str], required: set[str]) -> dict:
+        if not isinstance(data, dict):
+            raise self.fail(f"{key} must be a table, got {type(data).__name__}")
+        prefix = f"{key}." if key else ""
+        for k in data:
+            if k not in allowed:
+                raise self.fail(
+                    f"unknown key {prefix}{k!r} (allowed in {key or 'the top level'}: "
+                    f"{', '.join(sorted(allowed))})"
+                )
+        for k in sorted(required):
+            if k not in data:
+                raise self.fail(f"missing key {prefix}{k}")
+        return data
+
+    def number(self, value: Any, key: str, *, positive: bool = False,
+               nonneg: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(f"{key} must be a number, got {value!r}")
+        v = float(value)
+        if not math.isfinite(v):
+            raise self.fail(f"{key} must be finite, got {value!r}")
+        if positive and v <= 0:
+            raise self.fail(f"{key} must be > 0, got {value!r}")
+        if nonneg and v < 0:
+            raise self.fail(f"{key} must be >= 0, got {value!r}")
+        return v
+
+    def integer(self, value: Any, key: str, *, minimum: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(f"{key} must be an integer, got {value!r}")
+        if value < minimum:
+            raise self.fail(f"{key} must be >= {minimum}, got {value!r}")
+        return int(value)
+
+    def vec2(self, value: Any, key: str, *, positive: bool = False) -> _Vec2:
+        if not isinstance(value, (list, tuple)) or len(value) != 2:
+            raise self.fail(f"{key} must be a list of 2 numbers, got {value!r}")
+        a, b = (self.number(v, f"{key}[{i}]", positive=positive) for i, v in enumerate(value))
+        return (a, b)
+
+    def task(self, data: dict) -> Point2DTask:
+        data = self.table(data, "", _TOP_KEYS,
+                          {"kind", "dt", "region", "goal", "demonstrations"})
+        if data["kind"] != Point2DTask.kind:
+            raise self.fail(f"kind must be {Point2DTask.kind!r}, got {data['kind']!r}")
+        name = data.get("name", self.source)
+        if not isinstance(name, str) or not name:
+            raise self.fail(f"name must be a non-empty string, got {name!r}")
+        dt = self.number(data["dt"], "dt", positive=True)
+
+        region = self.region(data["region"])
+        teacher = self.teacher(data.get("teacher", {}))
+        rollout = self.rollout(data.get("rollout", {}), dt)
+        query_margin = self.number(
+            self.table(data.get("query", {}), "query", {"margin"}, set()).get("margin", 0.05),
+            "query.margin", nonneg=True)
+        held_out = self.held_out(data.get("held_out", {}))
+
+        obstacles = self.obstacles(data.get("obstacles", []))
+        goal, tol = self.goal(data["goal"], region, obstacles, teacher.margin)
+        starts = self.starts(data["demonstrations"], region, obstacles, teacher.margin)
+
+        return Point2DTask(
+            name=name, dt=dt, region=region, goal=goal, goal_tolerance=tol,
+            obstacles=obstacles, demonstration_starts=starts, teacher=teacher,
+            rollout=rollout, query_margin=query_margin, held_out=held_out, source=self.source,
+        )
+
+    def region(self, data: Any) -> Region:
+        t = self.table(data, "region", {"low", "high"}, {"low", "high"})
+        low, high = self.vec2(t["low"], "region.low"), self.vec2(t["high"], "region.high")
+        for i in range(2):
+            if low[i] >= high[i]:
+                raise self.fail(
+                    f"region.low[{i}] = {low[i]} must be < region.high[{i}] = {high[i]}")
+        return Region(low, high)
+
+    def teacher(self, data: Any) -> TeacherConfig:
+        t = self.table(data, "teacher", {"margin", "speed", "noise", "approach_radius"}, set())
+        d = TeacherConfig()
+        return TeacherConfig(
+            margin=self.number(t.get("margin", d.margin), "teacher.margin", nonneg=True),
+            speed=self.number(t.get("speed", d.speed), "teacher.speed", positive=True),
+            noise=self.number(t.get("noise", d.noise), "teacher.noise", nonneg=True),
+            approach_radius=self.number(t.get("approach_radius", d.approach_radius),
+                                        "teacher.approach_radius", positive=True),
+        )
+
+    def rollout(self, data: Any, dt: float) -> RolloutConfig:
+        t = self.table(data, "rollout", {"max_time", "max_speed"}, set())
+        d = RolloutConfig()
+        max_time = self.number(t.get("max_time", d.max_time), "rollout.max_time", positive=True)
+        if max_time < dt:
+            raise self.fail(f"rollout.max_time = {max_time} must be >= dt = {dt}")
+        return RolloutConfig(
+            max_time=max_time,
+            max_speed=self.number(t.get("max_speed", d.max_speed), "rollout.max_speed",
+                                  positive=True),
+        )
+
+    def held_out(self, data: Any) -> HeldOutConfig:
+        t = self.table(data, "held_out", {"n", "seed", "min_goal_distance"}, set())
+        d = HeldOutConfig()
+        return HeldOutConfig(
+            n=self.integer(t.get("n", d.n), "held_out.n", minimum=1),
+            seed=self.integer(t.get("seed", d.seed), "held_out.seed", minimum=0),
+            min_goal_distance=self.number(t.get("min_goal_distance", d.min_goal_distance),
+                                          "held_out.min_goal_distance", nonneg=True),
+        )
+
+    def obstacles(self, data: Any) -> tuple[Rectangle, ...]:
+        if not isinstance(data, list):
+            raise self.fail(f"obstacles must be an array of tables, got {type(data).__name__}")
+        out = []
+        for j, o in enumerate(data):
+            key = f"obstacles[{j}]"
+            t = self.table(o, key, {"center", "half_size"}, {"center", "half_size"})
+            out.append(Rectangle(self.vec2(t["center"], f"{key}.center"),
+                                 self.vec2(t["half_size"], f"{key}.half_size", positive=True)))
+        return tuple(out)
+
+    def goal(self, data: Any, region: Region, obstacles: tuple[Rectangle, ...],
+             margin: float) -> tuple[_Vec2, float]:
+        t = self.table(data, "goal", {"position", "tolerance"}, {"position", "tolerance"})
+        pos = self.vec2(t["position"], "goal.position")
+        tol = self.number(t["tolerance"], "goal.tolerance", positive=True)
+        self.check_point(pos, "goal.position", region, obstacles, margin)
+        return pos, tol
+
+    def starts(self, data: Any, region: Region, obstacles: tuple[Rectangle, ...],
+               margin: float) -> tuple[_Vec2, ...]:
+        t = self.table(data, "demonstrations", {"starts"}, {"starts"})
+        raw = t["starts"]
+        if not isinstance(raw, list):
+            raise self.fail(f"demonstrations.starts must be a list of [x, y], got {raw!r}")
+        out = []
+        for i, s in enumerate(raw):
+            key = f"demonstrations.starts[{i}]"
+            p = self.vec2(s, key)
+            self.check_point(p, key, region, obstacles, margin)
+            out.append(p)
+        return tuple(out)
+
+    def check_point(self, p: _Vec2, key: str, region: Region,
+                    obstacles: tuple[Rectangle, ...], margin: float) -> None:
+        x = np.array([p])
+        if not region.contains(x)[0]:
+            raise self.fail(f"{key} = {list(p)} is outside the region "
+                            f"[{list(region.low)}, {list(region.high)}]")
+        for j, o in enumerate(obstacles):
+            d = float(o.signed_distance(x)[0])
+            if d < margin:
+                where = "inside" if d < 0 else f"within teacher.margin = {margin} of"
+                raise self.fail(
+                    f"{key} = {list(p)} is {where} obstacles[{j}] (signed distance {d:.4g})")

@@ -1,0 +1,254 @@
+#!/usr/bin/env python
+"""Where should the next demonstration be given? Fit the BGMM policy, plan queries, run the loop.
+
+Examples::
+
+    python run_queries.py                                  # 2D task: fit, plan the next query, figures
+    python run_queries.py --iterations 10 --strategy both --repeats 5
+    python run_queries.py --task panda --n-queries 3
+    python run_queries.py --task my_layout.toml --json
+"""
+
+from __future__ import annotations
+
+import os
+
+# Tiny matrices everywhere: BLAS threads only contend (set before numpy loads).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+__all__ = ["main", "make_world", "write_json_atomic"]
+
+
+def write_json_atomic(path: Path, obj) -> None:
+    """Write JSON to ``path`` through a temporary file and ``os.replace`` (never half-written)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(obj, fh, indent=1)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def make_world(task, seed: int):
+    """The simulated world of a task kind."""
+    if task.kind == "point2d":
+        from robot.point2d.world import Point2DWorld
+
+        return Point2DWorld(task, seed=seed)
+    if task.kind == "panda":
+        from robot.panda.world import PandaWorld
+
+        return PandaWorld(task, seed=seed)
+    raise ValueError(f"no simulated world for task kind {task.kind!r}")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="run-queries",
+        description="Active learning of BGMM control policies: plan where the next demonstration should be given.",
+    )
+    p.add_argument("--task", default="reach2d", help="built-in task name (reach2d, reach2d_corridor, panda) or a TOML path")
+    p.add_argument("--n-queries", type=int, default=1, help="queries to return per round (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first repeat (default 0)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<task>-<timestamp>)")
+    p.add_argument("--iterations", type=int, default=0, help="rounds of query -> demonstration -> refit (default 0: plan only)")
+    p.add_argument("--strategy", choices=("active", "random", "both"), default="active", help="query strategy (default active)")
+    p.add_argument("--repeats", type=int, default=1, help="independent seeds per strategy (default 1)")
+    p.add_argument("--n-components", type=int, default=None, help="BGMM components (default: per task)")
+    p.add_argument("--q-components", type=int, default=None, help="components of q(x) (default: per task)")
+    p.add_argument("--beta", type=float, default=1.0, help="weight of the region prior β (default 1)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of tables")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _defaults(task) -> dict:
+    if task.kind == "panda":
+        return {"n_components": 20, "q_components": 10}
+    return {"n_components": 10, "q_components": 6}
+
+
+def _fmt(x) -> str:
+    return "[" + ", ".join(f"{v:+.3f}" for v in x) + "]" if x is not None else "-"
+
+
+def _print_round_table(runs: list[dict], file=sys.stdout) -> None:
+    print(f"{'strategy':<8} {'seed':>4} {'round':>5} {'demos':>5}  {'H2(q)':>7} {'H2 p(x)':>8} {'success':>7} {'s':>6}  query", file=file)
+    for run in runs:
+        for rec in run["history"]:
+            print(
+                f"{rec['strategy']:<8} {run['seed']:>4} {rec['iteration']:>5} {rec['n_demos']:>5}  "
+                f"{rec['q_entropy']:>7.3f} {rec['marginal_entropy']:>8.3f} {rec['success_rate']:>7.2f} "
+                f"{rec['seconds']:>6.2f}  {_fmt(rec['query'])}",
+                file=file,
+            )
+
+
+def _print_queries(result: dict, file=sys.stdout) -> None:
+    print(f"{'#':>2}  {'query x':<40} {'log p̃(x)':>10} {'q comp':>6} {'weight':>6} {'margin':>7}  status", file=file)
+    for i, q in enumerate(result["queries"]):
+        print(
+            f"{i + 1:>2}  {_fmt(q['x']):<40} {q['log_target']:>10.4f} {q['component']:>6} "
+            f"{q['component_weight']:>6.3f} {q['margin']:>7.3f}  {q['status']} ({q['iterations']} it)",
+            file=file,
+        )
+    t = result["timings"]
+    print(
+        f"H2(q) = {result['q_entropy']:.4f}   KL(q||p̃) = {result['q_kl']:.4f}   "
+        f"starts {result['n_starts']}, rejected {result['n_failed']}",
+        file=file,
+    )
+    print("timings [s]: " + ", ".join(f"{k} {v:.3f}" for k, v in t.items()), file=file)
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    from models.errors import ActiveBGMMError
+    from robot.tasks import load_task
+
+    try:
+        if args.iterations < 0 or args.repeats < 1 or args.n_queries < 1:
+            raise ValueError("--iterations must be >= 0, --repeats and --n-queries >= 1")
+        task = load_task(args.task)
+    except (ActiveBGMMError, ValueError) as exc:
+        print(f"run-queries: error: {exc}", file=sys.stderr)
+        return 2
+
+    out = args.out or Path("runs") / f"{task.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if out.exists() and any(out.iterdir()):
+        print(f"run-queries: error: output folder {out} already holds results; choose another --out", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+
+    from planner.loop import ActiveLearner
+
+    d = _defaults(task)
+    n_components = args.n_components or d["n_components"]
+    q_components = args.q_components or d["q_components"]
+    strategies = ("active", "random") if args.strategy == "both" else (args.strategy,)
+    summary = {
+        "task": task.name,
+        "kind": task.kind,
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "runs": [],
+    }
+    history: list[dict] = []
+    learners = {}
+    status = 0
+    try:
+        for strategy in strategies:
+            for r in range(args.repeats):
+                seed = args.seed + r
+                world = make_world(task, seed)
+                learner = ActiveLearner(
+                    world,
+                    strategy=strategy,
+                    seed=seed,
+                    n_components=n_components,
+                    q_components=q_components,
+                    n_queries=max(args.n_queries, 3),
+                    problem_options={"beta": args.beta},
+                )
+                learners[(strategy, seed)] = learner
+                run = {"strategy": strategy, "seed": seed, "history": [], "rounds": []}
+                summary["runs"].append(run)
+
+                def on_round(rec, run=run, learner=learner):
+                    row = rec.to_dict() | {"seed": run["seed"]}
+                    run["history"].append(row)
+                    history.append(row)
+                    res = learner.results[-1].to_dict()
+                    res["queries"] = res["queries"][: args.n_queries]
+                    run["rounds"].append({"iteration": rec.iteration} | res)
+                    write_json_atomic(out / "history.json", history)
+                    write_json_atomic(out / "queries.json", summary)
+
+                learner.run(args.iterations, on_round=on_round, progress=not args.no_progress and not args.json)
+    except ActiveBGMMError as exc:
+        print(f"run-queries: error: {exc} (results so far are in {out})", file=sys.stderr)
+        status = 1
+
+    if not args.no_figures and learners:
+        try:
+            summary["figures"] = [str(p) for p in _figures(task, learners, summary, out)]
+            write_json_atomic(out / "queries.json", summary)
+        except ActiveBGMMError as exc:
+            print(f"run-queries: warning: figures failed: {exc}", file=sys.stderr)
+
+    if args.json:
+        json.dump(summary, sys.stdout, indent=1)
+        print()
+    else:
+        print(f"task {task.name} ({task.kind}), output in {out}")
+        first = summary["runs"][0]["rounds"]
+        if first:
+            print(f"\nqueries of round {len(first) - 1} ({strategies[0]}, seed {args.seed}):")
+            _print_queries(first[-1])
+        if args.iterations > 0 or len(summary["runs"]) > 1:
+            print()
+            _print_round_table(summary["runs"])
+    return status
+
+
+def _figures(task, learners: dict, summary: dict, out: Path) -> list[Path]:
+    import numpy as np
+
+    from planner import figures
+
+    paths = []
+    if task.kind == "point2d":
+        (strategy, seed), learner = next(iter(learners.items()))
+        n_init = len(learner.world.initial_starts())
+        paths.append(figures.uncertainty_maps(learner.policy, task, learner.demonstrations, out / "uncertainty_maps.png"))
+        paths.append(
+            figures.target_map(
+                learner.planner.target, learner.results[-1].q, task, out / "target_q.png",
+                queries=[q.x for q in learner.results[-1].queries],
+            )
+        )
+        starts = learner.world.held_out_starts()[:6]
+        policies = {"after (PoE)": learner.poe}
+        if learner.demonstrated_from:
+            from models.bgmm import BGMMPolicy
+            from models.poe import ProductOfExperts
+
+            initial = learner.demonstrations[:n_init]
+            before = BGMMPolicy(learner.policy.n_components, random_state=learner.seed).fit(
+                np.concatenate([dm.states for dm in initial]), np.concatenate([dm.actions for dm in initial])
+            )
+            policies = {"before (PoE)": ProductOfExperts(before, learner.tracker)} | policies
+        paths.append(
+            figures.rollout_figure(
+                learner.world, policies, starts, out / "rollouts.png",
+                demos=learner.demonstrations, queries=learner.demonstrated_from,
+            )
+        )
+    elif task.kind == "panda":
+        from robot.panda.world import render_queries
+
+        paths.extend(render_queries(learners, out))
+    if any(len(run["history"]) > 1 for run in summary["runs"]):
+        hist: dict[str, list] = {}
+        for run in summary["runs"]:
+            hist.setdefault(run["strategy"], []).append(run["history"])
+        paths.append(figures.entropy_curves(hist, out / "entropy.png"))
+    return paths
+
+
+if __name__ == "__main__":
+    sys.exit(main())

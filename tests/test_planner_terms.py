@@ -1,0 +1,136 @@
+"""Terms and constraints of the query NLP against their numpy twins and finite differences."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from models import BGMMPolicy, renyi2
+from models.errors import InvalidInputError, NotFittedError
+from planner.constraints import BoxClearance, ExpressionConstraint, NumericConstraint
+from planner.multistart import MultiStartSolver
+from planner.target import Target
+from planner.terms import ExpressionTerm, InformationDensity, RegionPrior
+
+
+@pytest.fixture(scope="module")
+def policy_xu():
+    """A policy with Dx = 2, Du = 2 (the 2D task's shape) on data from two strands."""
+    rng = np.random.default_rng(1)
+    t = rng.uniform(0, 1, 300)
+    X = np.column_stack([t - 0.5, 0.3 * np.sin(3 * t)]) + 0.02 * rng.standard_normal((300, 2))
+    U = np.column_stack([np.ones_like(t), np.cos(3 * t)]) + 0.05 * rng.standard_normal((300, 2))
+    return BGMMPolicy(8, random_state=0).fit(X, U)
+
+
+@pytest.mark.parametrize("part", ["epistemic", "aleatoric", "total"])
+def test_information_density_equals_numpy_renyi2(policy_xu, part):
+    target = Target([InformationDensity(policy_xu, part=part)], dim=2)
+    X = np.random.default_rng(0).uniform(-2, 2, (200, 2))
+    numpy_h2 = renyi2(policy_xu.condition(X).moment_matched(part))
+    np.testing.assert_allclose(target.evaluate(X), numpy_h2, rtol=0, atol=1e-10)
+
+
+def test_information_density_padded_after_refit_with_fewer_components(policy_xu):
+    """The term is built for n_components; a refit that keeps fewer is padded with zero weight."""
+    policy = BGMMPolicy(8, random_state=0).fit(policy_xu.bgmm_.means_[:, :2].repeat(3, 0) + 0.01 * np.arange(24)[:, None],
+                                               np.ones((24, 2)) + 0.01 * np.arange(48).reshape(24, 2))
+    term = InformationDensity(policy)
+    target = Target([term], dim=2)
+    X = np.random.default_rng(3).uniform(-1, 1, (50, 2))
+    before = target.evaluate(X)
+    rng = np.random.default_rng(4)
+    policy.fit(rng.uniform(-1, 1, (30, 2)), rng.normal(size=(30, 2)))
+    assert policy.predictive_.n_components <= 8
+    after = target.evaluate(X)
+    np.testing.assert_allclose(after, renyi2(policy.condition(X).moment_matched("epistemic")), atol=1e-10)
+    assert not np.allclose(before, after)
+
+
+def test_information_density_gradient_matches_finite_differences(policy_xu):
+    target = Target([InformationDensity(policy_xu), RegionPrior([-1, -1], [1, 1], beta=0.5)], dim=2)
+    X = np.random.default_rng(5).uniform(-1.5, 1.5, (20, 2))
+    grad = target.gradient(X)
+    h = 1e-6
+    fd = np.column_stack([(target.evaluate(X + h * e) - target.evaluate(X - h * e)) / (2 * h) for e in np.eye(2)])
+    np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-6)
+
+
+def test_epistemic_information_density_grows_away_from_data(policy_xu):
+    target = Target([InformationDensity(policy_xu)], dim=2)
+    direction = np.array([0.6, 0.8])
+    radii = np.linspace(2, 20, 10)
+    vals = target.evaluate(radii[:, None] * direction)
+    assert np.all(np.diff(vals) > 0)
+
+
+def test_information_density_needs_fitted_policy():
+    with pytest.raises(NotFittedError, match="fitted"):
+        InformationDensity(BGMMPolicy(3))
+    with pytest.raises(InvalidInputError, match="part"):
+        InformationDensity(BGMMPolicy(3), part="nope", n_states=2, n_actions=2)
+
+
+def test_region_prior_is_gaussian_with_uniform_moments():
+    low, high = np.array([-1.0, 0.0]), np.array([3.0, 0.5])
+    term = RegionPrior(low, high, beta=2.0)
+    target = Target([term], dim=2)
+    X = np.random.default_rng(0).uniform(-3, 3, (30, 2))
+    # The uniform on [a, b] has mean (a+b)/2 and variance (b-a)²/12: check those by Monte Carlo too.
+    u = np.random.default_rng(1).uniform(low, high, (200_000, 2))
+    np.testing.assert_allclose(term.mean, u.mean(0), atol=5e-3)
+    np.testing.assert_allclose(term.var, u.var(0), rtol=1e-2)
+    ref = 2.0 * multivariate_normal(term.mean, np.diag(term.var)).logpdf(X)
+    np.testing.assert_allclose(target.evaluate(X), ref, atol=1e-10)
+
+
+def test_region_prior_rejects_bad_bounds():
+    with pytest.raises(InvalidInputError, match="high > low"):
+        RegionPrior([0, 0], [1, 0])
+    with pytest.raises(InvalidInputError, match="beta"):
+        RegionPrior([0, 0], [1, 1], beta=-1)
+
+
+def test_expression_term_and_breakdown():
+    target = Target([ExpressionTerm(lambda x: -ca.sumsqr(x - 1), name="bowl"), RegionPrior([0, 0], [2, 2])], dim=2)
+    X = np.array([[1.0, 1.0], [0.0, 2.0]])
+    parts = target.evaluate_terms(X)
+    np.testing.assert_allclose(parts["bowl"], [0.0, -2.0])
+    np.testing.assert_allclose(parts["bowl"] + parts["region_prior"], target.evaluate(X))
+
+
+def _exact_box_sdf(X, c, h):
+    q = np.abs(X - c) - h
+    return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+
+
+def test_smooth_box_distance_is_within_its_bias_of_the_exact_one_on_a_dense_grid():
+    c, h = np.array([0.2, -0.1]), np.array([0.3, 0.15])
+    con = BoxClearance([c], [h], margin=0.0, tau=1e-3)
+    x = ca.MX.sym("x", 2)
+    f = ca.Function("d", [x], [con.rows(x).g])
+    xs = np.linspace(-1, 1, 301)
+    X = np.array(np.meshgrid(xs, xs)).reshape(2, -1).T
+    smooth = np.asarray(f.map(len(X))(X.T)).ravel()
+    exact = _exact_box_sdf(X, c, h)
+    bias = BoxClearance.bias(1e-3, 2)
+    assert np.all(smooth <= exact + bias + 1e-12)
+    assert np.all(smooth >= exact - 1e-3 * np.log(2) - 1e-12)
+    # the NLP bound keeps the exact margin
+    assert con.rows(x).lb[0] == pytest.approx(bias)
+
+
+def test_numeric_constraint_in_ipopt_matches_expression_constraint():
+    """A user numeric constraint with its Jacobian gives the same optimum as the CasADi expression."""
+    target = Target([ExpressionTerm(lambda x: -ca.sumsqr(x - ca.DM([0.1, 0.2])))], dim=2)
+    numeric = NumericConstraint(2, 1, 0.5, np.inf, fun=lambda x: [x @ x], jac=lambda x: [2 * x])
+    symbolic = ExpressionConstraint(lambda x: ca.sumsqr(x), 0.5, np.inf)
+    a = MultiStartSolver(target, [numeric], [-2, -2], [2, 2]).solve([[1.0, 1.0]])[0]
+    b = MultiStartSolver(target, [symbolic], [-2, -2], [2, 2]).solve([[1.0, 1.0]])[0]
+    assert a.converged and b.converged
+    np.testing.assert_allclose(a.x, b.x, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(a.x), np.sqrt(0.5), atol=1e-6)
+    # the analytic optimum: the projection of (0.1, 0.2) onto the circle of radius sqrt(0.5)
+    np.testing.assert_allclose(a.x, np.sqrt(0.5) * np.array([0.1, 0.2]) / np.hypot(0.1, 0.2), atol=1e-5)

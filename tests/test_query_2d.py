@@ -1,0 +1,124 @@
+"""Queries on the 2D task: feasible by an independent check, globally and locally optimal, reproducible."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from models import BGMMPolicy
+from planner.figures import grid
+from planner.problems import build_problem
+from planner.query import QueryPlanner, QueryResult
+from robot.point2d.world import Point2DWorld
+from robot.tasks import load_task
+
+LAYOUTS = ["reach2d", "reach2d_corridor"]
+
+
+def _clearance_by_hand(x, task):
+    """Exact distance from a point to the nearest rectangle, written independently of the task code."""
+    best = np.inf
+    for o in task.obstacles:
+        lo = np.asarray(o.center) - np.asarray(o.half_size)
+        hi = np.asarray(o.center) + np.asarray(o.half_size)
+        nearest = np.clip(x, lo, hi)
+        inside = np.all((x > lo) & (x < hi))
+        d = -np.min(np.minimum(x - lo, hi - x)) if inside else np.linalg.norm(x - nearest)
+        best = min(best, d)
+    return best
+
+
+@pytest.fixture(scope="module", params=LAYOUTS)
+def planned(request):
+    task = load_task(request.param)
+    world = Point2DWorld(task)
+    demos = [world.demonstrate(s) for s in world.initial_starts()]
+    policy = BGMMPolicy(10, random_state=0).fit(
+        np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
+    )
+    problem = build_problem(task, policy)
+    planner = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high, feasibility=problem.feasibility)
+    result = planner.plan(n_queries=3)
+    return task, policy, planner, result
+
+
+def test_every_query_is_feasible_by_an_independent_check(planned):
+    task, _, _, result = planned
+    assert result.queries
+    for q in result.queries + result.candidates:
+        x = np.array(q.x)
+        assert np.all(x >= task.low) and np.all(x <= task.high)
+        assert _clearance_by_hand(x, task) >= task.query_margin - 1e-9
+        assert q.margin >= 0
+
+
+def test_best_query_is_the_global_maximum_of_a_dense_grid(planned):
+    task, _, planner, result = planned
+    _, _, pts = grid(task.low, task.high, 401)
+    free = np.array([_clearance_by_hand(p, task) >= task.query_margin for p in pts])
+    vals = planner.target.evaluate(pts)
+    grid_max = vals[free].max()
+    best = result.best
+    assert best.status == "Solve_Succeeded"
+    # the grid step is 0.005: the optimum may lie between nodes (better) but never far below
+    assert best.log_target >= grid_max - 1e-2
+    assert best.log_target == max(c.log_target for c in result.candidates)
+
+
+def test_each_query_is_a_local_maximum_among_feasible_neighbours(planned):
+    task, _, planner, result = planned
+    rng = np.random.default_rng(0)
+    for q in result.candidates:
+        x = np.array(q.x)
+        ball = x + 0.02 * rng.uniform(-1, 1, (3000, 2))
+        ok = np.array([_clearance_by_hand(p, task) >= task.query_margin for p in ball])
+        ok &= np.all((ball >= task.low) & (ball <= task.high), axis=1)
+        vals = planner.target.evaluate(ball[ok])
+        assert vals.max() <= q.log_target + 1e-7
+
+
+def test_log_target_of_a_query_is_the_target_at_that_point(planned):
+    _, _, planner, result = planned
+    for q in result.candidates:
+        assert planner.target.evaluate(np.array(q.x)[None])[0] == pytest.approx(q.log_target, abs=1e-9)
+        assert sum(q.terms.values()) == pytest.approx(q.log_target, abs=1e-9)
+
+
+def test_first_query_comes_from_the_highest_weight_component_that_converged(planned):
+    _, _, _, result = planned
+    weights = [c.component_weight for c in result.candidates]
+    assert result.queries[0].component_weight == max(weights)
+    xs = [tuple(np.round(q.x, 6)) for q in result.queries]
+    assert len(set(xs)) == len(xs)  # distinct
+
+
+def test_q_fit_puts_a_weighted_component_near_the_grid_maximum(planned):
+    task, _, planner, result = planned
+    _, _, pts = grid(task.low, task.high, 201)
+    free = np.array([_clearance_by_hand(p, task) >= task.query_margin for p in pts])
+    vals = planner.target.evaluate(pts)
+    x_max = pts[free][np.argmax(vals[free])]
+    d = np.linalg.norm(result.q.means - x_max, axis=1)
+    near = d < 0.3
+    assert near.any() and result.q.weights[near].max() > 0.1
+
+
+def test_result_is_immutable_and_serialises(planned):
+    _, _, _, result = planned
+    assert isinstance(result, QueryResult)
+    with pytest.raises(AttributeError):
+        result.q_entropy = 0.0
+    d = json.loads(result.to_json())
+    assert d["queries"][0]["x"] == list(result.queries[0].x)
+    assert set(d["timings"]) >= {"q_fit", "multistart", "total"}
+
+
+def test_same_seed_gives_the_same_queries(planned):
+    task, policy, planner, result = planned
+    problem = build_problem(task, policy)
+    again = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high, feasibility=problem.feasibility)
+    res2 = again.plan(n_queries=3)
+    assert [q.x for q in res2.queries] == [q.x for q in result.queries]
+    assert res2.q_entropy == result.q_entropy
