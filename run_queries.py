@@ -87,7 +87,8 @@ def _fmt(x) -> str:
     return "[" + ", ".join(f"{v:+.3f}" for v in x) + "]" if x is not None else "-"
 
 
-def _print_round_table(runs: list[dict], file=sys.stdout) -> None:
+def _print_round_table(runs: list[dict], file=None) -> None:
+    file = file or sys.stdout
     print(f"{'strategy':<8} {'seed':>4} {'round':>5} {'demos':>5}  {'H2(q)':>7} {'H2 p(x)':>8} {'success':>7} {'s':>6}  query", file=file)
     for run in runs:
         for rec in run["history"]:
@@ -99,7 +100,8 @@ def _print_round_table(runs: list[dict], file=sys.stdout) -> None:
             )
 
 
-def _print_queries(result: dict, file=sys.stdout) -> None:
+def _print_queries(result: dict, file=None) -> None:
+    file = file or sys.stdout
     print(f"{'#':>2}  {'query x':<40} {'log p̃(x)':>10} {'q comp':>6} {'weight':>6} {'margin':>7}  status", file=file)
     for i, q in enumerate(result["queries"]):
         print(

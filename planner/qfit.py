@@ -5,13 +5,19 @@ policy's parameters ``p``. The fit minimises
 
     KL(q || p̃) = E_q[log q(x) - log p̃(x; p)]        (up to log of the normaliser)
 
-over ``q(x) = Σ_m π_m N(x | μ_m, L_m L_mᵀ)``, estimated with fixed standard-normal
-draws ``ε_mn`` (common random numbers, ``m = 1..K``, ``n = 1..N``):
+over ``q(x) = Σ_m π_m N(x | μ_m, L_m L_mᵀ)``, estimated with fixed draws
+``ε_mn`` (common random numbers, ``m = 1..K``, ``n = 1..N``):
 
     x_mn = μ_m + L_m ε_mn
     KL ≈ Σ_m π_m (1/N) Σ_n [log q(x_mn) - log p̃(x_mn; p)]
     log q(x) = logsumexp_j [log π_j + log N(x | μ_j, L_j L_jᵀ)]
     π = softmax(logits),  L_m lower-triangular with diagonal exp(log-diagonal)
+
+The draws are standard normal, then centred and whitened per component
+(``(1/N) Σ_n ε_mn = 0``, ``(1/N) Σ_n ε_mn ε_mnᵀ = I``), see
+:func:`_moment_matched_draws`: with raw draws the fit stretches q along the
+directions the draws under-sample; standardised, a Gaussian target is
+recovered exactly.
 
 The estimate is deterministic and smooth in (μ, L, logits), so IPOPT solves it.
 The NLP is built once per :class:`ReverseKLFit` with ``p`` as an NLP parameter
@@ -25,22 +31,38 @@ Bounds: the log-diagonal of every ``L_m`` is kept ``≥ log(min_std)``;
 ``m``, so no coordinate collapses along the Cholesky order. With a box
 ``bounds=(low, high)`` the means stay inside the box and the log-diagonal is
 also kept ``≤ log(max(high - low))`` (a safeguard against diffusing away).
+Logits stay within 30 of the largest one (which is pinned: softmax is
+shift-invariant).
 
-Solver status policy: a solve ending with ``Solve_Succeeded``,
-``Solved_To_Acceptable_Level``, ``Maximum_Iterations_Exceeded`` or
-``Search_Direction_Becomes_Too_Small`` is accepted; the phase then keeps the
-better of its start and its end point (so the objective never increases
-across phases) and the status is recorded in :attr:`QFitResult.status`. Any
-other status (``Invalid_Number_Detected``, restoration failure, ...) or a
-non-finite objective raises :class:`~models.errors.SolverError` naming it.
+Solver status policy: a solve ending with one of :data:`ACCEPTABLE_STATUSES`
+(``Solve_Succeeded``, ``Solved_To_Acceptable_Level``,
+``Maximum_Iterations_Exceeded``, ``Search_Direction_Becomes_Too_Small``) is
+accepted; the phase keeps the better of its start and end point (so
+``kl_history`` never increases) and the status is recorded in
+:attr:`QFitResult.status`. Any other status (``Invalid_Number_Detected``,
+restoration failure, ...) or a non-finite objective raises
+:class:`~models.errors.SolverError` naming it.
 
-Hessian choice (measured with ``bench/bench_qfit.py`` on a 2-core machine,
-synthetic information-density targets, K components, N = 16 draws):
+Hessian choice, measured with ``bench/bench_qfit.py`` (synthetic
+information-density targets of math.md §6, N = 16, CPU seconds on a shared
+machine, see the bench for the exact numbers):
 
-* dim 2, K = 6, target ≈ 400 SX ops: exact Hessian converges in far fewer
-  iterations; a fit takes ~0.05–0.1 s, construction ~0.5 s.
-* dim 7, K = 10, target = H2 over 20 policy components (≈ 10⁴ SX ops):
-  see the module-level :data:`AUTO_EXACT_MAX_DIM` and the bench output.
+* dim 2, K = 6, target 367 SX instructions (4 policy components): exact
+  Hessian: construction ≈ 2 s; cold fit 0.4–0.7 s (45–86 iterations
+  depending on the seed, ≈ 8 ms each, the Hessian of the dense 36-variable
+  problem being most of it); warm-started fit ≈ 0.2 s (≈ 25 iterations).
+  Limited-memory: 300–400 iterations, ≈ 0.8 s, and a worse KL.
+* dims 3 and 4 (K = 6, 6–8 policy components): exact still wins (cold
+  1.3 s / 3.3 s converged, warm 0.6 s / 1.3 s, vs. limited-memory not
+  converged in 400 iterations); its construction grows (5 s, 13 s).
+* dim 7: exact for K = 4 and 5 policy components (1099 instructions) builds
+  in 12 s, cold 4.6 s / warm 1.3 s; for the target case K = 10 and
+  20 policy components (7139 instructions) it is out of reach.
+  Limited-memory there: construction 13–19 s, ≈ 43 ms per iteration, so
+  15 + 15 iterations take ≈ 1.3 s and 30 + 30 ≈ 2.5 s; they reach KL
+  -3.75 / -3.83 against -3.92 after 200 + 200 (16 s). Hence the budget
+  :data:`DEFAULT_MAX_ITER` and warm starts (the optimisation continues
+  across active-learning iterations).
 
 ``hessian="auto"`` uses the exact Hessian up to :data:`AUTO_EXACT_MAX_DIM`
 dimensions and limited-memory (L-BFGS) above.
@@ -63,6 +85,7 @@ from models.mixtures import GaussianMixture
 __all__ = [
     "ACCEPTABLE_STATUSES",
     "AUTO_EXACT_MAX_DIM",
+    "DEFAULT_MAX_ITER",
     "QFitResult",
     "ReverseKLFit",
 ]
@@ -76,6 +99,11 @@ ACCEPTABLE_STATUSES: frozenset[str] = frozenset(
         "Search_Direction_Becomes_Too_Small",
     }
 )
+
+#: IPOPT iterations per phase when ``max_iter=None``. Exact-Hessian solves
+#: converge well within the limit; limited-memory ones are budgeted (about
+#: 40-60 ms per iteration for the 7-D benchmark target, see the module docstring).
+DEFAULT_MAX_ITER: dict[str, int] = {"exact": 200, "limited-memory": 30}
 
 #: ``hessian="auto"`` uses the exact Hessian for ``dim <= AUTO_EXACT_MAX_DIM``.
 AUTO_EXACT_MAX_DIM: int = 4
@@ -157,10 +185,6 @@ class _Layout:
     def logits(self) -> slice:
         return slice(self.n_w - self.k, self.n_w)
 
-    def log_diag_index(self, m: int) -> np.ndarray:
-        start = self.k * self.dim + m * self.tri
-        return np.arange(start, start + self.dim)
-
     def pack(self, q: GaussianMixture) -> np.ndarray:
         """Decision vector of a mixture (Cholesky factors, log-weights as logits)."""
         d, k = self.dim, self.k
@@ -203,6 +227,36 @@ class _Layout:
         weights, means, factors = self.unpack(w)
         covariances = np.einsum("kij,klj->kil", factors, factors)
         return GaussianMixture(weights=weights, means=means, covariances=covariances)
+
+
+def _moment_matched_draws(rng: np.random.Generator, k: int, d: int, n: int) -> np.ndarray:
+    """Standard-normal draws ``(K, D, N)``, standardised per component.
+
+    For each component the N draws are centred and whitened (symmetric
+    inverse square root) so that ``(1/N) Σ_n ε_n = 0`` and
+    ``(1/N) Σ_n ε_n ε_nᵀ = I`` exactly (needs ``N > D``; with ``N <= D`` they
+    are only centred, and with ``N = 1`` left as drawn).
+
+    Why: with raw draws the fixed-draw objective rewards stretching q along
+    the directions in which the draws happen to be spread too little — for a
+    Gaussian target it depends on ε only through these two moments, and its
+    minimiser is off by ``L ε̄`` in the mean and by the sample covariance in
+    the covariance (for D = 7, N = 16 the sample eigenvalues span about
+    [0.1, 2.8], i.e. stds off by up to 3×). With standardised draws a
+    Gaussian target is recovered exactly, and the estimate stays unbiased to
+    second order for smooth targets.
+    """
+    eps = rng.standard_normal((k, d, n))
+    if n == 1:
+        return eps
+    eps = eps - eps.mean(axis=2, keepdims=True)
+    if n <= d:
+        return eps
+    for m in range(k):
+        cov = eps[m] @ eps[m].T / n
+        vals, vecs = np.linalg.eigh(cov)
+        eps[m] = (vecs / np.sqrt(vals)) @ vecs.T @ eps[m]
+    return eps
 
 
 def _lse(terms: list[ca.SX]) -> ca.SX:
@@ -259,7 +313,7 @@ def _build_mixture_terms(layout: _Layout, eps: np.ndarray) -> ca.Function:
         #                      - ½ |L_j⁻¹(x_mn - μ_j)|² + ½ |ε_mn|².
         row_sum = n * (log_pi[m] + log_norm[m]) - 0.5 * float(np.sum(own_sq))
         offsets = {j: logits[j] - logits[m] + log_norm[j] - log_norm[m] for j in range(k) if j != m}
-        for c in range(n) if k > 1 else ():
+        for c in range(n if k > 1 else 0):
             x = xs[:, c]
             acc_exp = 0
             for j, offset in offsets.items():
@@ -274,6 +328,8 @@ def _build_mixture_terms(layout: _Layout, eps: np.ndarray) -> ca.Function:
                     zi = acc * inv_diag[j][i]
                     z.append(zi)
                     quad = quad + zi * zi
+                # Within the std bounds the exponent stays far below overflow
+                # (|logit_j - logit_m| <= 30, D·log(max_std/min_std), ½|ε|²).
                 acc_exp = acc_exp + ca.exp(offset - 0.5 * quad + 0.5 * float(own_sq[c]))
             row_sum = row_sum + ca.log1p(acc_exp)
         expected_log_q = expected_log_q + pi[m] / n * row_sum
@@ -324,25 +380,33 @@ class ReverseKLFit:
 
     Args:
         log_target: ``f(x (dim,), p (n_params,)) -> log p̃(x; p)`` (scalar), or
-            ``f(x) -> scalar`` when there are no parameters. SX-based functions
-            are expanded into the NLP for speed; anything else (e.g. a
-            ``casadi.Callback``) is called as a mapped function node and needs
-            ``hessian="limited-memory"`` when it has no second derivatives.
+            ``f(x) -> scalar`` when there are no parameters. It is mapped over
+            the K·N draws and the NLP expanded to SX (a ``casadi.Callback``
+            inside works too, with its own derivatives or finite differences;
+            use ``hessian="limited-memory"`` for it).
         dim: Dimension D of ``x``.
         n_components: Number K of mixture components (≥ 1).
-        n_draws: Number N of fixed standard-normal draws per component (≥ 1).
-        seed: Seeds the draws ``ε`` and the default initialisation.
+        n_draws: Number N of fixed draws per component (≥ 1; ``N > D`` for
+            the standardisation of :func:`_moment_matched_draws`).
+        seed: Seeds the draws ``ε`` (see :attr:`draws`) and the default
+            initialisation; the same seed gives identical fits.
         n_params: Length of ``p``; inferred from ``log_target`` when ``None``
             (and checked against it otherwise).
         bounds: Optional box ``(low (D,), high (D,))``: means stay inside it,
             stds stay below its largest side, and it is the default
             initialisation region.
         min_std: Lower bound on every Cholesky diagonal entry ``L_m,ii``.
-        max_iter: IPOPT iteration limit per phase.
+        max_iter: IPOPT iteration limit per phase; ``None`` for
+            :data:`DEFAULT_MAX_ITER` of the Hessian mode.
         hessian: ``"exact"``, ``"limited-memory"`` or ``"auto"`` (exact for
             ``dim <= AUTO_EXACT_MAX_DIM``).
         free_weights: Run the second (free-weights) phase.
         tol: IPOPT tolerance.
+
+    Attributes:
+        hessian: The resolved Hessian mode (``"auto"`` replaced).
+        max_iter: The resolved iteration limit per phase.
+        construction_seconds: Wall time of building the NLP and solver.
 
     Raises:
         InvalidInputError: On a malformed argument.
@@ -358,7 +422,7 @@ class ReverseKLFit:
         n_params: int | None = None,
         bounds: tuple[np.ndarray, np.ndarray] | None = None,
         min_std: float = 1e-3,
-        max_iter: int = 200,
+        max_iter: int | None = None,
         hessian: str = "auto",
         free_weights: bool = True,
         tol: float = 1e-6,
@@ -372,8 +436,10 @@ class ReverseKLFit:
             raise InvalidInputError(f"n_draws must be an integer >= 1, got {n_draws!r}")
         if not (np.isfinite(min_std) and min_std > 0):
             raise InvalidInputError(f"min_std must be a positive finite number, got {min_std!r}")
-        if not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-            raise InvalidInputError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+        if max_iter is not None and (not isinstance(max_iter, (int, np.integer)) or max_iter < 1):
+            raise InvalidInputError(f"max_iter must be an integer >= 1 or None, got {max_iter!r}")
+        if not (np.isfinite(tol) and tol > 0):
+            raise InvalidInputError(f"tol must be a positive finite number, got {tol!r}")
         if hessian not in ("exact", "limited-memory", "auto"):
             raise InvalidInputError(
                 f"hessian must be 'exact', 'limited-memory' or 'auto', got {hessian!r}"
@@ -384,17 +450,19 @@ class ReverseKLFit:
         self.seed = int(seed)
         self.n_params = _validate_target(log_target, self.dim, n_params)
         self.min_std = float(min_std)
-        self.max_iter = int(max_iter)
         self.free_weights = bool(free_weights)
         if hessian == "auto":
             hessian = "exact" if self.dim <= AUTO_EXACT_MAX_DIM else "limited-memory"
         self.hessian = hessian
+        if max_iter is None:
+            max_iter = DEFAULT_MAX_ITER[hessian]
+        self.max_iter = int(max_iter)
         self.bounds = self._check_box(bounds, "bounds") if bounds is not None else None
 
         self._layout = _Layout(self.dim, self.n_components)
         rng = np.random.default_rng(self.seed)
-        #: Fixed standard-normal draws ε, shape (K, D, N).
-        self._eps = rng.standard_normal((self.n_components, self.dim, self.n_draws))
+        #: Fixed draws ε, shape (K, D, N).
+        self._eps = _moment_matched_draws(rng, self.n_components, self.dim, self.n_draws)
         self._build(log_target, float(tol))
         self.construction_seconds = time.perf_counter() - t0
 
@@ -409,45 +477,39 @@ class ReverseKLFit:
         fmap = log_target.map(k * n)
         f_vals = fmap(x_all, p) if log_target.n_in() == 2 else fmap(x_all)
         kl = elogq - ca.dot(coef, f_vals)
-        self._kl_fn = ca.Function("qfit_kl", [w, p], [kl], ["w", "p"], ["kl"])
-
-        expand = True
+        kl_fn = ca.Function("qfit_kl", [w, p], [kl], ["w", "p"], ["kl"])
         try:
-            self._kl_fn = self._kl_fn.expand()
+            kl_fn = kl_fn.expand()
+            expand = True
         except RuntimeError:
             expand = False  # e.g. a Callback inside: keep the MX graph.
         self.expanded = expand
+        self._kl_fn = kl_fn
 
+        ws = (ca.SX if expand else ca.MX).sym("w", layout.n_w)
+        ps = (ca.SX if expand else ca.MX).sym("p", self.n_params)
+        nlp = {"x": ws, "p": ps, "f": kl_fn(ws, ps)}
         opts: dict[str, Any] = {
             "ipopt.print_level": 0,
             "print_time": False,
             "ipopt.sb": "yes",
-            "ipopt.max_iter": self.max_iter,
             "ipopt.tol": tol,
             "ipopt.hessian_approximation": self.hessian,
+            "ipopt.max_iter": self.max_iter,
         }
-        opts.update(getattr(self, "_extra_opts", {}))
-        if expand:
-            ws = ca.SX.sym("w", layout.n_w)
-            ps = ca.SX.sym("p", self.n_params)
-            nlp = {"x": ws, "p": ps, "f": self._kl_fn(ws, ps)}
-        else:
-            nlp = {"x": w, "p": p, "f": kl}
+        if self.hessian == "limited-memory":
+            # Measured: the default ("scalar1") initial L-BFGS matrix makes the
+            # line search backtrack 3-5 times per iteration; "scalar2" ~1.1.
+            opts["ipopt.limited_memory_initialization"] = "scalar2"
         self._solver = ca.nlpsol("qfit", "ipopt", nlp, opts)
 
-        lbx = np.full(layout.n_w, -np.inf)
-        ubx = np.full(layout.n_w, np.inf)
-        chol_lb = np.full((k, layout.tri), -np.inf)
-        chol_ub = np.full((k, layout.tri), np.inf)
-        chol_lb[:, : self.dim] = math.log(self.min_std)
-        if self.bounds is not None:
-            low, high = self.bounds
-            lbx[layout.means] = np.tile(low, k)
-            ubx[layout.means] = np.tile(high, k)
-            chol_ub[:, : self.dim] = math.log(float(np.max(high - low)))
-        lbx[layout.chol] = chol_lb.reshape(-1)
-        ubx[layout.chol] = chol_ub.reshape(-1)
-        self._lbx, self._ubx = lbx, ubx
+        # Bounds on the log-diagonal of every Cholesky factor.
+        self._log_std_lb = math.log(self.min_std)
+        self._log_std_ub = (
+            math.log(float(np.max(self.bounds[1] - self.bounds[0])))
+            if self.bounds is not None
+            else math.inf
+        )
 
     # ------------------------------------------------------------- utilities
     def _check_box(self, box: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -492,7 +554,7 @@ class ReverseKLFit:
 
     @property
     def draws(self) -> np.ndarray:
-        """The fixed standard-normal draws ε, shape ``(K, N, D)`` (a copy)."""
+        """The fixed draws ε (standardised per component), shape ``(K, N, D)`` (a copy)."""
         return np.transpose(self._eps, (0, 2, 1)).copy()
 
     def kl_estimate(self, q: GaussianMixture, p_value: np.ndarray) -> float:
@@ -501,9 +563,6 @@ class ReverseKLFit:
         ``x_mn = μ_m + chol(Σ_m) ε_mn`` with the fixed draws :attr:`draws`.
         """
         w = self._layout.pack(self._check_init(q))
-        # Undo the logit clipping of pack for an exact evaluation of q's weights.
-        with np.errstate(divide="ignore"):
-            w[self._layout.logits] = np.log(np.asarray(q.weights, dtype=float))
         return float(self._kl_fn(w, self._check_p(p_value)))
 
     def init_from_bounds(
@@ -527,37 +586,69 @@ class ReverseKLFit:
         )
 
     # ------------------------------------------------------------------ solve
+    def _clip(self, w: np.ndarray) -> np.ndarray:
+        """Project natural parameters into the box and the std bounds."""
+        layout, k, d = self._layout, self.n_components, self.dim
+        w = w.copy()
+        if self.bounds is not None:
+            low, high = self.bounds
+            w[layout.means] = np.clip(w[layout.means], np.tile(low, k), np.tile(high, k))
+        chol = w[layout.chol].reshape(k, layout.tri)
+        chol[:, :d] = np.clip(chol[:, :d], self._log_std_lb, self._log_std_ub)
+        w[layout.chol] = chol.reshape(-1)
+        return w
+
+    def _natural_bounds(self, logits0: np.ndarray, freeze: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on the natural parameters ``w`` for one solve."""
+        layout, k, d = self._layout, self.n_components, self.dim
+        lbx = np.full(layout.n_w, -np.inf)
+        ubx = np.full(layout.n_w, np.inf)
+        if self.bounds is not None:
+            lbx[layout.means] = np.tile(self.bounds[0], k)
+            ubx[layout.means] = np.tile(self.bounds[1], k)
+        chol_lb = np.full((k, layout.tri), -np.inf)
+        chol_ub = np.full((k, layout.tri), np.inf)
+        chol_lb[:, :d] = self._log_std_lb
+        chol_ub[:, :d] = self._log_std_ub
+        lbx[layout.chol] = chol_lb.reshape(-1)
+        ubx[layout.chol] = chol_ub.reshape(-1)
+        sl = layout.logits
+        if freeze:
+            lbx[sl] = ubx[sl] = logits0
+        else:
+            # Softmax is shift-invariant: pin the largest logit, bound the rest.
+            ref = int(np.argmax(logits0))
+            top = logits0[ref]
+            lbx[sl], ubx[sl] = top - _LOGIT_RANGE, top + _LOGIT_RANGE
+            lbx[sl.start + ref] = ubx[sl.start + ref] = top
+        return lbx, ubx
+
     def _solve_phase(
         self, w0: np.ndarray, p: np.ndarray, kl0: float, freeze: bool
     ) -> tuple[np.ndarray, float, int, str]:
-        lbx, ubx = self._lbx.copy(), self._ubx.copy()
-        sl = self._layout.logits
-        w0 = np.clip(w0, lbx, ubx)
-        if freeze:
-            lbx[sl] = ubx[sl] = w0[sl]
-        else:
-            # Softmax is shift-invariant: pin the largest logit, bound the rest.
-            ref = int(np.argmax(w0[sl]))
-            top = w0[sl][ref]
-            lbx[sl], ubx[sl] = top - _LOGIT_RANGE, top + _LOGIT_RANGE
-            idx = sl.start + ref
-            lbx[idx] = ubx[idx] = top
+        """One IPOPT solve from ``w0``; returns ``(w, kl, iterations, status)``.
+
+        Keeps the start point if the solve ends above it.
+        """
+        lbx, ubx = self._natural_bounds(w0[self._layout.logits], freeze)
         sol = self._solver(x0=w0, p=p, lbx=lbx, ubx=ubx)
         stats = self._solver.stats()
         status = str(stats.get("return_status", "unknown"))
         iters = int(stats.get("iter_count", 0))
-        kl = float(sol["f"])
         if status not in ACCEPTABLE_STATUSES:
             raise SolverError(
                 f"IPOPT failed in the {'frozen' if freeze else 'free'}-weights phase "
                 f"with status '{status}' after {iters} iterations"
             )
+        # Re-evaluate at the projected point so that ``kl`` is exactly the
+        # objective of the returned mixture.
+        w = self._clip(np.asarray(sol["x"]).reshape(-1))
+        kl = float(self._kl_fn(w, p))
         if not math.isfinite(kl):
             raise SolverError(
-                f"IPOPT returned a non-finite objective ({kl}) with status '{status}'"
+                f"the objective is not finite at IPOPT's solution (status '{status}')"
             )
-        w = np.asarray(sol["x"]).reshape(-1)
-        if kl > kl0:  # keep the better of start and end point
+        if kl > kl0:
             return w0, kl0, iters, status
         return w, kl, iters, status
 
@@ -586,7 +677,7 @@ class ReverseKLFit:
                 raise InvalidInputError("fit needs init when the fitter has no bounds")
             init = self.init_from_bounds(*self.bounds, np.random.default_rng(self.seed))
         w = self._layout.pack(self._check_init(init))
-        w = np.clip(w, self._lbx, self._ubx)
+        w = self._clip(w)
         kl = float(self._kl_fn(w, p))
         if not math.isfinite(kl):
             raise InvalidInputError(

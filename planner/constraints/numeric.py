@@ -95,6 +95,11 @@ class NumericCallback(ca.Callback):
     def eval(self, arg):
         return [ca.DM(self.evaluator.value(np.asarray(arg[0], dtype=float).ravel()))]
 
+    @property
+    def jacobian_callback(self):
+        """The Jacobian callback CasADi asked for (``None`` before its first use)."""
+        return self._jac_cb
+
     def has_jacobian(self, *args):
         return True
 

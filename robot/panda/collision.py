@@ -1,0 +1,305 @@
+"""Signed distances between the Panda (with its cup) and the task's obstacles, with Jacobians.
+
+Every robot link is one FCL convex hull of its collision geometry (vertices
+taken from pinocchio's collision model, expressed in the link's parent joint
+frame); the cup is an FCL cylinder attached to the hand; each obstacle (and
+each wall of the open box) is an FCL box. Convex shapes give a signed
+distance with a penetration depth (mesh BVHs do not), so the NLP can use one
+smooth-ish constraint ``d_k(q) ≥ margin`` per pair.
+
+The distance gradient (math.md §9): for a pair with nearest points ``p_a``
+(on body ``a``) and ``p_b``, ``n = (p_a − p_b)/‖p_a − p_b‖`` (flipped when
+penetrating, ``d < 0``),
+
+    ∂d/∂q = nᵀ (J_p,a(q, p_a) − J_p,b(q, p_b)),    J_p = J_v − [p − o_j]× J_ω
+
+with ``J_v, J_ω`` the parent joint's Jacobian in the world-aligned frame and
+``o_j`` that joint's origin (``J_p,b = 0`` for an obstacle).
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import fcl
+import numpy as np
+import pinocchio as pin
+from scipy.spatial import ConvexHull
+
+from models.errors import InvalidInputError
+from planner.constraints.numeric import NumericCallback
+
+from .model import HAND_FRAME, PandaModel
+
+if TYPE_CHECKING:
+    from robot.tasks.panda import PandaTask
+
+__all__ = ["CUP", "CollisionBody", "CollisionCallback", "CollisionWorld", "srdf_disabled_pairs"]
+
+#: Name of the cup body in collision pairs.
+CUP = "cup"
+
+
+@dataclass(frozen=True)
+class CollisionBody:
+    """One rigid convex body of the robot (a link hull or the cup).
+
+    Attributes:
+        name: link name (``"panda_link3"``, ``"panda_hand"``...) or :data:`CUP`.
+        joint: parent joint index in the reduced model (0: fixed to the world).
+        geometry: the FCL shape, expressed in ``placement``.
+        placement: the shape's frame in the parent joint's frame.
+    """
+
+    name: str
+    joint: int
+    geometry: fcl.CollisionGeometry
+    placement: pin.SE3
+
+
+def srdf_disabled_pairs(srdf_path: str) -> set[frozenset[str]]:
+    """The link pairs listed as ``<disable_collisions>`` in an SRDF file."""
+    root = ET.parse(srdf_path).getroot()
+    return {frozenset((e.get("link1"), e.get("link2"))) for e in root.iter("disable_collisions")}
+
+
+def _geometry_vertices(geom: object) -> np.ndarray:
+    """Vertices ``(N, 3)`` of a coal geometry in its own frame (meshes and boxes)."""
+    if hasattr(geom, "halfSide"):
+        h = np.asarray(geom.halfSide)
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+        return signs * h
+    if hasattr(geom, "vertices"):
+        return np.array(geom.vertices(), dtype=float).reshape(-1, 3)
+    raise InvalidInputError(f"unsupported collision geometry {type(geom).__name__}")
+
+
+def _convex_hull(points: np.ndarray) -> fcl.Convex:
+    """FCL convex hull of ``points`` with outward-oriented triangular faces."""
+    hull = ConvexHull(points)
+    verts = points[hull.vertices]
+    index = {int(j): i for i, j in enumerate(hull.vertices)}
+    faces: list[int] = []
+    for simplex, eq in zip(hull.simplices, hull.equations):
+        tri = [index[int(k)] for k in simplex]
+        a, b, c = verts[tri]
+        if np.dot(np.cross(b - a, c - a), eq[:3]) < 0:  # orient along the outward normal
+            tri = [tri[0], tri[2], tri[1]]
+        faces += [3, *tri]
+    return fcl.Convex(verts, len(hull.simplices), np.array(faces, dtype=np.int64))
+
+
+class CollisionWorld:
+    """FCL model of the Panda, its cup and a task's obstacles; signed distances per pair.
+
+    Pairs (:attr:`pairs`, in this order):
+
+    * every moving robot body (links 1–7, hand, fingers, cup) × every obstacle
+      (the box walls, then the task's other obstacles); ``panda_link0`` is
+      fixed on the table, its distances to the obstacles are constant and left out;
+    * robot self-collision pairs enabled by the SRDF (not in its
+      ``disable_collisions``), minus pairs rigidly attached to the same joint
+      (fingers, hand and link 7 after the fingers are locked);
+    * the cup against links 0–6 (the links that move relative to the hand).
+
+    Not thread-safe: one world holds one pinocchio ``Data`` and FCL objects
+    whose transforms are updated in place; use one world per thread.
+
+    Args:
+        panda: the loaded Panda (:func:`robot.panda.load_panda`).
+        task: the task giving the cup and the obstacles.
+    """
+
+    def __init__(self, panda: PandaModel, task: PandaTask) -> None:
+        self.panda = panda
+        self.task = task
+        self._data = panda.create_data()
+        self.bodies: tuple[CollisionBody, ...] = self._robot_bodies() + (self._cup_body(),)
+        self.obstacles = task.all_obstacles()
+        self._body_objects = [fcl.CollisionObject(b.geometry, fcl.Transform()) for b in self.bodies]
+        self._obstacle_objects = [
+            fcl.CollisionObject(fcl.Box(*o.size), fcl.Transform(o.rotation, o.position)) for o in self.obstacles
+        ]
+        self._request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+
+        index = {b.name: i for i, b in enumerate(self.bodies)}
+        disabled = srdf_disabled_pairs(str(panda.srdf_path))
+        pairs: list[tuple[int, int, bool]] = []  # (body a, body-or-obstacle b, b is obstacle)
+        for i, body in enumerate(self.bodies):
+            if body.joint == 0:
+                continue
+            pairs += [(i, k, True) for k in range(len(self.obstacles))]
+        links = [b for b in self.bodies if b.name != CUP]
+        for ia, a in enumerate(links):
+            for b in links[ia + 1:]:
+                if a.joint == b.joint or frozenset((a.name, b.name)) in disabled:
+                    continue
+                pairs.append((index[a.name], index[b.name], False))
+        cup = index[CUP]
+        hand_joint = self.bodies[cup].joint
+        for b in links:
+            if b.joint < hand_joint:
+                pairs.append((cup, index[b.name], False))
+        self._pairs = pairs
+        #: parent joints of both sides of every pair (0 for an obstacle: it does not move)
+        self._pair_joints = (
+            np.array([self.bodies[a].joint for a, _, _ in pairs], dtype=int),
+            np.array([0 if obst else self.bodies[b].joint for _, b, obst in pairs], dtype=int),
+        )
+        self.pairs: tuple[tuple[str, str], ...] = tuple(
+            (self.bodies[a].name, self.obstacles[b].name if obst else self.bodies[b].name) for a, b, obst in pairs
+        )
+        self._cache_q: np.ndarray | None = None
+        self._cache: tuple[np.ndarray, np.ndarray] | None = None
+
+    # ------------------------------------------------------------------ construction
+
+    def _robot_bodies(self) -> tuple[CollisionBody, ...]:
+        """One convex hull per link: the union of its collision objects, in the joint frame."""
+        groups: dict[str, tuple[int, list[np.ndarray]]] = {}
+        model = self.panda.model
+        for g in self.panda.collision_model.geometryObjects:
+            link = model.frames[g.parentFrame].name
+            pts = _geometry_vertices(g.geometry)  # pinocchio already applied meshScale to the BVH
+            pts = pts @ np.asarray(g.placement.rotation).T + np.asarray(g.placement.translation)
+            joint, chunks = groups.setdefault(link, (int(g.parentJoint), []))
+            if joint != g.parentJoint:
+                raise InvalidInputError(f"collision objects of {link} hang from different joints")
+            chunks.append(pts)
+        return tuple(
+            CollisionBody(name, joint, _convex_hull(np.vstack(chunks)), pin.SE3.Identity())
+            for name, (joint, chunks) in groups.items()
+        )
+
+    def _cup_body(self) -> CollisionBody:
+        model = self.panda.model
+        hand = model.frames[model.getFrameId(HAND_FRAME)]
+        cup = self.task.cup
+        shape = fcl.Cylinder(cup.radius, cup.height)  # along its local z = the cup axis, centred
+        return CollisionBody(CUP, int(hand.parentJoint), shape, hand.placement * cup.placement)
+
+    # ------------------------------------------------------------------ evaluation
+
+    @property
+    def n_pairs(self) -> int:
+        """Number of distance pairs (length of :meth:`distances`)."""
+        return len(self._pairs)
+
+    def _check(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float).reshape(-1)
+        if q.shape != (self.panda.nq,) or not np.all(np.isfinite(q)):
+            raise InvalidInputError(f"CollisionWorld: q must be {self.panda.nq} finite numbers, got {q.tolist()}")
+        return q
+
+    def _place(self) -> None:
+        """Move the FCL bodies to the joint placements stored in ``self._data``."""
+        for body, obj in zip(self.bodies, self._body_objects):
+            M = self._data.oMi[body.joint] * body.placement
+            obj.setTransform(fcl.Transform(np.asarray(M.rotation), np.asarray(M.translation)))
+
+    def _distance(self, a: int, b: int, obstacle: bool) -> tuple[float, np.ndarray, np.ndarray]:
+        other = self._obstacle_objects[b] if obstacle else self._body_objects[b]
+        result = fcl.DistanceResult()
+        d = fcl.distance(self._body_objects[a], other, self._request, result)
+        return float(d), np.asarray(result.nearest_points[0]), np.asarray(result.nearest_points[1])
+
+    def distances(self, q: np.ndarray) -> np.ndarray:
+        """Signed distances ``d(q)`` ``(n_pairs,)`` in metres (negative when penetrating).
+
+        Args:
+            q: ``(7,)`` configuration.
+        """
+        q = self._check(q)
+        if self._cache_q is not None and np.array_equal(q, self._cache_q):
+            return self._cache[0].copy()
+        pin.forwardKinematics(self.panda.model, self._data, q)
+        self._place()
+        return np.array([self._distance(a, b, obst)[0] for a, b, obst in self._pairs])
+
+    def distances_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distances and their Jacobian ``∂d/∂q`` (see the module docstring).
+
+        The result for the last ``q`` is cached (IPOPT asks for the
+        constraint values and the Jacobian at the same point).
+
+        Args:
+            q: ``(7,)`` configuration.
+
+        Returns:
+            ``(d (n_pairs,), J (n_pairs, 7))``. A row is zero when the two
+            nearest points coincide (exact touching: no defined normal).
+        """
+        q = self._check(q)
+        if self._cache_q is not None and np.array_equal(q, self._cache_q):
+            return self._cache[0].copy(), self._cache[1].copy()
+        model, data = self.panda.model, self._data
+        pin.computeJointJacobians(model, data, q)  # also runs forward kinematics
+        self._place()
+        n_pairs = self.n_pairs
+        d = np.empty(n_pairs)
+        pa, pb = np.empty((n_pairs, 3)), np.empty((n_pairs, 3))
+        for k, (a, b, obst) in enumerate(self._pairs):
+            d[k], pa[k], pb[k] = self._distance(a, b, obst)
+        diff = pa - pb
+        norm = np.linalg.norm(diff, axis=1)
+        defined = norm >= 1e-12
+        n = np.where(defined[:, None], diff / np.where(defined, norm, 1.0)[:, None], 0.0)
+        n[d < 0] *= -1.0
+        # nᵀ J_p(p) = nᵀ J_v + nᵀ (J_ω × (p − o_j)) = [n, (p − o_j) × n]ᵀ J_j,
+        # with J_j the (6, 7) world-aligned Jacobian of joint j (zero for the world, j = 0).
+        jac = np.zeros((model.njoints, 6, model.nv))
+        origin = np.zeros((model.njoints, 3))
+        for j in range(1, model.njoints):
+            jac[j] = pin.getJointJacobian(model, data, j, pin.LOCAL_WORLD_ALIGNED)
+            origin[j] = data.oMi[j].translation
+        ja, jb = self._pair_joints
+        ca_ = np.hstack([n, np.cross(pa - origin[ja], n)])
+        cb_ = np.hstack([n, np.cross(pb - origin[jb], n)])
+        J = np.einsum("kc,kcv->kv", ca_, jac[ja]) - np.einsum("kc,kcv->kv", cb_, jac[jb])
+        self._cache_q, self._cache = q.copy(), (d, J)
+        return d.copy(), J.copy()
+
+    def min_distance(self, q: np.ndarray) -> float:
+        """Smallest signed distance over all pairs (m)."""
+        return float(np.min(self.distances(q)))
+
+    def closest_pair(self, q: np.ndarray) -> tuple[str, str, float]:
+        """``(body, other, distance)`` of the pair with the smallest signed distance."""
+        d = self.distances(q)
+        k = int(np.argmin(d))
+        return self.pairs[k][0], self.pairs[k][1], float(d[k])
+
+    def is_collision_free(self, q: np.ndarray, margin: float = 0.0) -> bool:
+        """Every pair at least ``margin`` apart (exact FCL distances of the convex bodies).
+
+        Independent of any optimiser: a direct geometric check, usable to
+        verify a query or a start.
+        """
+        return bool(np.all(self.distances(q) >= margin))
+
+
+class CollisionCallback(NumericCallback):
+    """CasADi function ``q (7) -> d (n_pairs)``: the signed distances of a :class:`CollisionWorld`.
+
+    Use it as an NLP constraint ``d(q) ≥ margin`` (one row per pair). It
+    provides a first-order Jacobian (:meth:`CollisionWorld.distances_and_jacobian`,
+    one FCL pass for both) but no Hessian: an NLP containing it must be solved
+    with ``{"ipopt.hessian_approximation": "limited-memory"}``.
+
+    Keep a Python reference to this object for as long as any CasADi
+    function or solver uses it (CasADi does not own it); the Jacobian
+    callback it creates is kept on :attr:`jacobian_callback`. Not
+    thread-safe (it shares the world's FCL objects).
+
+    Args:
+        world: the collision world.
+        name: CasADi function name.
+    """
+
+    def __init__(self, world: CollisionWorld, name: str = "collision_distances") -> None:
+        self.world = world
+        super().__init__(
+            name, world.panda.nq, world.n_pairs, fun_and_jac=world.distances_and_jacobian, opts={"enable_fd": False}
+        )

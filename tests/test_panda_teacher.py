@@ -1,0 +1,272 @@
+"""The Panda teacher, rollouts and world: demonstrations checked independently in a fresh simulation."""
+
+from __future__ import annotations
+
+import os
+import time
+from types import SimpleNamespace
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering; must precede the first MuJoCo import
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from models.errors import InfeasibleError  # noqa: E402
+from models.poe import LinearTracker  # noqa: E402
+from robot.panda.collision import CUP, CollisionWorld  # noqa: E402
+from robot.panda.kinematics import frame_pose, solve_cup_ik, symbolic_fk, tilt  # noqa: E402
+from robot.panda.model import HAND_FRAME, load_panda  # noqa: E402
+from robot.panda.rollout import rollout, scene_for, success_rate  # noqa: E402
+from robot.panda.scene import build_scene, contacts, set_configuration  # noqa: E402
+from robot.panda.teacher import choose_side, pre_insertion_point  # noqa: E402
+from robot.panda.world import PandaWorld, render_queries  # noqa: E402
+from robot.tasks import load_task  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def task():
+    return load_task("panda")
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_panda()
+
+
+@pytest.fixture(scope="module")
+def world(task):
+    return PandaWorld(task, seed=0)
+
+
+@pytest.fixture(scope="module")
+def fresh(task, panda):
+    """An independent MuJoCo model of the task (not the cached one) with the same physics step."""
+    return build_scene(panda, task, timestep=scene_for(task).opt.timestep)
+
+
+def cup_tilts_and_positions(model, states):
+    """Cup tilt and centre of every configuration, set one by one in a fresh MjData; also their contacts."""
+    data = mujoco.MjData(model)
+    cup = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, CUP)
+    tilts, positions, touching = [], [], []
+    for q in states:
+        set_configuration(model, data, q)
+        tilts.append(float(tilt(data.xmat[cup].reshape(3, 3))))
+        positions.append(data.xpos[cup].copy())
+        touching += contacts(model, data)
+    return np.array(tilts), np.array(positions), touching
+
+
+def replay(model, task, start, actions):
+    """Open-loop replay of the recorded commands: servo target ``q_t + dt u_t``, contacts after every step."""
+    data = mujoco.MjData(model)
+    set_configuration(model, data, start)
+    n = round(task.dt / model.opt.timestep)
+    states, touching = [data.qpos.copy()], []
+    for u in actions:
+        data.ctrl[:] = data.qpos + task.dt * u
+        for _ in range(n):
+            mujoco.mj_step(model, data)
+            touching += contacts(model, data)
+        states.append(data.qpos.copy())
+    return np.array(states), touching
+
+
+def starts_by_side(task):
+    out = {}
+    for q in task.starts:
+        out.setdefault(choose_side(task, task.cup_pose(q)[0]), q)
+    return out
+
+
+# ----------------------------------------------------------------------------- the teacher
+
+
+def test_every_open_side_has_a_start(task):
+    assert set(starts_by_side(task)) == set(task.box.open_sides)
+
+
+@pytest.mark.parametrize("side", ["-x", "-y"])
+def test_demonstration_enters_its_side_without_contact_upright(task, world, fresh, side):
+    start = starts_by_side(task)[side]
+    t0 = time.perf_counter()
+    demo = world.demonstrate(start)
+    assert time.perf_counter() - t0 < 10.0
+    assert demo.info["side"] == side and demo.reached and demo.dt == task.dt
+    np.testing.assert_array_equal(demo.states[0], start)
+    assert demo.states.shape == demo.actions.shape and demo.states.shape[1] == 7
+    final = np.array(demo.info["final_state"])
+
+    # 1. the recorded states (and the final one) set one by one in a fresh MjData
+    tilts, cups, touching = cup_tilts_and_positions(fresh, np.vstack([demo.states, final]))
+    assert touching == []
+    assert tilts.max() <= task.tolerances.tilt
+    assert np.linalg.norm(cups[-1] - task.target.position) <= task.tolerances.position
+    box, half = task.box, task.box.inner_size / 2
+    local = box.to_local(cups)
+    inside = np.all(np.abs(local) <= half - [task.cup.radius, task.cup.radius, task.cup.height / 2], axis=1)
+    assert inside[-1]
+    # the cup entered through `side`: just before it was first inside, it was beyond that face only
+    first = int(np.argmax(inside))
+    axis, sign = "xyz".index(side[1]), (1.0 if side[0] == "+" else -1.0)
+    before = local[first - 1]
+    assert sign * before[axis] > half[axis] - task.cup.radius - 0.03
+    others = [a for a in range(3) if a != axis]
+    assert np.all(np.abs(before[others]) < half[others])
+
+    # 2. the recorded commands replayed through the physics: the same states, no contact at any step
+    states, touching = replay(fresh, task, start, demo.actions)
+    assert touching == []
+    np.testing.assert_allclose(states[:-1], demo.states, atol=1e-6)
+    np.testing.assert_allclose(states[-1], final, atol=1e-6)
+
+
+def test_demonstration_from_a_held_out_start(task, world, fresh):
+    start = world.held_out_starts()[0]
+    demo = world.demonstrate(start)
+    tilts, cups, touching = cup_tilts_and_positions(fresh, demo.states)
+    assert touching == [] and tilts.max() <= task.tolerances.tilt and demo.reached
+
+
+def test_pre_insertion_point_is_outside_the_box(task):
+    for side in task.box.open_sides:
+        local = task.box.to_local(pre_insertion_point(task, side))
+        axis = "xyz".index(side[1])
+        assert abs(local[axis]) > task.box.inner_size[axis] / 2 + task.cup.radius
+
+
+def test_start_in_collision_is_rejected(task, panda, world):
+    fk = symbolic_fk(panda, HAND_FRAME, task.cup.placement)
+    top = next(w for w in task.box.walls() if w.name == "box_top")
+    res = solve_cup_ik(fk, top.position + [0.0, -0.05, 0.0], world.teacher.goal, panda.lower, panda.upper)
+    assert res.success  # the upright cup inside the top plate
+    with pytest.raises(InfeasibleError, match=r"is infeasible: \w+ is in collision with box_top \(signed distance -"):
+        world.demonstrate(res.q)
+
+
+def test_infeasible_starts_name_the_problem(task, world):
+    q = np.array(task.starts[0])
+    with pytest.raises(InfeasibleError, match=r"panda_joint4 = 0\.1000 rad is outside its limits"):
+        world.demonstrate(np.where(np.arange(7) == 3, 0.1, q))
+    with pytest.raises(InfeasibleError, match=r"the cup is not upright \(tilt 0\.[0-9]+ rad > tolerance 0\.15 rad\)"):
+        world.demonstrate(q + np.array([0, 0, 0, 0, 0, 0, 0.4]))
+
+
+# ----------------------------------------------------------------------------- the world
+
+
+def test_held_out_starts_are_feasible(task, panda, world):
+    t0 = time.perf_counter()
+    starts = world.held_out_starts()
+    assert time.perf_counter() - t0 < 60.0  # generated (~25 s) or read from the cache
+    assert starts.shape[0] >= 30 and starts.shape[1] == 7
+    assert world.held_out_starts() is starts  # cached in memory, deterministic
+    fcl = CollisionWorld(panda, task)  # an independent collision world
+    margin = task.tolerances.collision_margin
+    for q in starts:
+        assert np.all(q >= task.low) and np.all(q <= task.high)
+        assert np.all(q >= panda.lower) and np.all(q <= panda.upper)
+        assert fcl.is_collision_free(q, margin)
+        assert tilt(frame_pose(panda, q, HAND_FRAME, task.cup.placement)[1]) <= task.tolerances.tilt
+        assert world.feasibility_margin(q) >= 0
+    # not a copy of the initial starts
+    gap = np.linalg.norm(starts[:, None] - world.initial_starts()[None], axis=2).min()
+    assert gap > 0.05
+
+
+def test_feasibility_margin_signs(task, world):
+    q = np.array(task.starts[0])
+    assert world.feasibility_margin(q) > 0
+    assert world.feasibility_margin(np.where(np.arange(7) == 3, 0.1, q)) < 0  # outside the limits
+    assert world.feasibility_margin(q + [0, 0, 0, 0, 0, 0, 0.4]) < 0  # tilted
+
+
+def test_random_start_is_feasible_and_seeded(task, panda, world):
+    fcl = CollisionWorld(panda, task)
+    a = [world.random_start(np.random.default_rng(s)) for s in range(3)]
+    b = world.random_start(np.random.default_rng(0))
+    np.testing.assert_array_equal(a[0], b)
+    assert not np.allclose(a[0], a[1])
+    for q in a:
+        assert np.all(q >= task.low) and np.all(q <= task.high)
+        assert fcl.is_collision_free(q, task.tolerances.collision_margin)
+        assert tilt(task.cup_pose(q)[1]) <= task.tolerances.tilt
+        assert world.feasibility_margin(q) >= 0
+
+
+# ----------------------------------------------------------------------------- rollouts
+
+
+def test_tracker_rollout_from_the_goal_succeeds(task, world):
+    tracker = world.stabilizer()
+    assert isinstance(tracker, LinearTracker)
+    np.testing.assert_allclose(task.cup_pose(tracker.goal)[0], task.target.position, atol=task.tolerances.position)
+    r = world.rollout(tracker, tracker.goal)
+    assert r.success and r.reached and not r.collided and r.reason == ""
+    # from the start of the straight insertion, the tracker pulls the cup in upright
+    entry = world.teacher.insertion("-y")[0][0]
+    r = world.rollout(tracker, entry)
+    assert r.success and len(r.actions) > 5 and r.info["max_tilt"] <= task.tolerances.tilt
+    np.testing.assert_array_equal(r.states[0], entry)
+    assert len(r.states) == len(r.actions) + 1
+
+
+def test_rollout_into_the_table_reports_collision(task, panda, world):
+    fk = symbolic_fk(panda, HAND_FRAME, task.cup.placement)
+    above = solve_cup_ik(fk, np.array([0.3, 0.0, 0.15]), task.starts[6], task.low, task.high).q
+    below = solve_cup_ik(fk, np.array([0.3, 0.0, -0.05]), above, task.low, task.high).q
+    assert world.feasibility_margin(above) > 0
+    r = world.rollout(LinearTracker(below, task.dt), above)
+    assert not r.success and r.reason in ("collision", "tilted")
+    if r.reason == "collision":
+        assert r.collided and any("table" in pair for pair in r.info["contacts"])
+
+
+def test_rollout_failure_reasons_and_errors(task, world):
+    class Constant:
+        def __init__(self, u):
+            self.u = np.asarray(u, float)
+
+        def predict(self, X):
+            return np.tile(self.u, (len(X), 1))
+
+        def sample(self, X, rng):
+            return self.predict(X) + 0.01 * rng.standard_normal(X.shape)
+
+    start = task.starts[0]
+    r = world.rollout(Constant(np.zeros(7)), start, max_time=0.5)
+    assert r.reason == "timeout" and len(r.actions) == 10
+    r = world.rollout(Constant([np.nan] * 7), start)
+    assert r.reason == "invalid action" and len(r.actions) == 0
+    r = world.rollout(Constant([0, 0, 0, 0, 0, 0, 50.0]), start, mode="sample", rng=np.random.default_rng(0))
+    assert r.reason == "tilted" and np.all(np.abs(r.actions) <= load_panda().velocity_limit + 1e-12)
+    with pytest.raises(InfeasibleError, match="outside its limits"):
+        rollout(task, Constant(np.zeros(7)), np.full(7, 5.0))
+
+
+def test_rollouts_are_fast(task, world):
+    class Still:
+        def predict(self, X):
+            return np.zeros_like(X)
+
+        def sample(self, X, rng):
+            return np.zeros_like(X)
+
+    starts = world.held_out_starts()[:30]
+    t0 = time.perf_counter()
+    rate = success_rate(task, Still(), starts, max_time=task.max_time)  # 30 full-length rollouts
+    assert rate == 0.0
+    assert time.perf_counter() - t0 < 20.0
+
+
+def test_render_queries(world, tmp_path):
+    try:
+        mujoco.Renderer(scene_for(world.task), height=32, width=32).close()
+    except Exception as exc:  # pragma: no cover - depends on the machine's OpenGL
+        pytest.skip(f"offscreen rendering unavailable: {exc}")
+    demos = [SimpleNamespace(start=q) for q in world.initial_starts()]
+    learner = SimpleNamespace(world=world, demonstrations=demos, demonstrated_from=[world.held_out_starts()[0]])
+    paths = render_queries({("active", 0): learner}, tmp_path)
+    assert [p.name for p in paths] == ["panda_initial_starts.png", "panda_queries.png"]
+    assert all(p.stat().st_size > 1000 for p in paths)
