@@ -175,6 +175,12 @@ class TMixtureConditioner:
         self.pairs = PairwiseEigen.from_bases(self.schur)
         # [L⁻¹; S^oi (S^ii)⁻¹] stacked: one matmul per component gives whitened inputs and means.
         self._whiten_gain = frozen(np.concatenate([self.chol_in_inv, self.gain], axis=1))  # (K, Dx+Du, Dx)
+        # Gate w_k(x) ∝ π_k St(x | m^i, S^ii, ν'): log π_k + log St at δ² = 0 (state-independent) ...
+        self._log_gate0 = frozen(
+            self.log_weights + student_t_logpdf(np.zeros(len(m)), self.logdet_in, self.joint_dofs, dx)
+        )
+        # ... minus ((ν' + Dx)/2) log(1 + δ²/ν').
+        self._gate_power = frozen(0.5 * (self.joint_dofs + dx))
 
     def condition(self, x) -> ConditionalTMixture:
         """Condition on one state ``(Dx,)`` or a batch ``(N, Dx)`` (vectorised)."""
@@ -194,9 +200,9 @@ class TMixtureConditioner:
         delta2 = np.einsum("kib,kib->kb", y, y)  # (K, B)
         means = r[:, dx:]
         means += self.m_out[:, :, None]  # (K, Du, B)
-        logw = self.log_weights[:, None] + student_t_logpdf(
-            delta2, self.logdet_in[:, None], self.joint_dofs[:, None], dx
-        )
+        logw = np.log1p(delta2 / self.joint_dofs[:, None])
+        logw *= -self._gate_power[:, None]
+        logw += self._log_gate0[:, None]  # log π_k + log St(x | m^i_k, S^ii_k, ν'_k)
         w = np.exp(logw - logsumexp(logw, axis=0, keepdims=True))
         w, means, delta2 = w.T, means.transpose(2, 0, 1), delta2.T  # (B, K), (B, K, Du), (B, K)
         if not batched:

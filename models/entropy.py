@@ -20,57 +20,101 @@ def _pair_log_terms_dense(w: np.ndarray, mu: np.ndarray, cov: np.ndarray, ii, jj
     return gaussian_logpdf(maha[..., 0], logdet, d)
 
 
-#: States per block in :func:`_pair_log_terms_structured`: keeps its ``(P, D, block)``
-#: temporaries small enough to stay in cache for a Panda-sized policy (K = 20, D = 7).
-_STATE_BLOCK = 64
+#: States per block in :func:`_renyi2_structured`: keeps its ``(P, D, block)``
+#: temporaries in cache for a Panda-sized policy (K = 20, D = 7).
+_STATE_BLOCK = 96
+_TINY, _HUGE = np.finfo(float).tiny, np.finfo(float).max
+#: Pairs whose Cauchy–Schwarz bound is this far (in log) below the largest term are skipped.
+_NEGLIGIBLE = 50.0
 
 
-def _pair_log_terms_structured(mu: np.ndarray, structure) -> np.ndarray:
-    """Same terms with ``Σ_k = s_k S_k`` and precomputed pair eigenbases (math.md §5b).
+def _renyi2_structured(w: np.ndarray, mu: np.ndarray, structure) -> np.ndarray:
+    """H2 with ``Σ_k = s_k S_k`` and precomputed pair eigenbases (math.md §5b); shape ``batch``.
 
-    ``log det(s_i S_i + s_j S_j) = log det S_i + Σ_l log(s_i + s_j λ_l)`` and
-    ``dᵀ(s_i S_i + s_j S_j)⁻¹d = Σ_l (Vᵀd)_l² / (s_i + s_j λ_l)``.
+    For a pair ``i < j``::
 
-    Evaluated with the states innermost (``(P, D, B)`` blocks) and the sum of logs taken as
-    the log of the product (one log per pair instead of ``D``), falling back to the sum of
-    logs wherever the product leaves the normal floating-point range.
+        log det(s_i S_i + s_j S_j) = log det S_i + Σ_l log(s_i + s_j λ_l)
+        dᵀ(s_i S_i + s_j S_j)⁻¹d  = Σ_l (Vᵀd)_l² / (s_i + s_j λ_l)
+
+    and for ``i = j`` (``d = 0``) ``log det(2 s_i S_i) = log det S_i + D log(2 s_i)``.
+
+    Evaluated block by block with the states innermost (``(P, D, block)`` arrays: long
+    vectorised loops that stay in cache); ``Σ_l log`` is the log of the product (one log
+    per pair instead of ``D``) unless a product leaves the normal range. The log-sum-exp
+    is shifted by the largest diagonal term: by Cauchy–Schwarz every cross term is at
+    most that plus ``log 2``, so nothing overflows and the sum is at least 1.
     """
     pe = structure.pairs
     k, d = mu.shape[-2:]
     batch = mu.shape[:-2]
     n = int(np.prod(batch, dtype=int))
-    # (K, D, n) and (K, n); for a conditional's mixture these are copy-free (it is stored that way).
-    mk = np.ascontiguousarray(np.moveaxis(mu.reshape((n, k, d)), 0, -1))
-    sk = np.ascontiguousarray(np.broadcast_to(structure.scales, batch + (k,)).reshape((n, k)).T)
-    vt, lam = pe.eigvecs_t, pe.eigvals[:, :, None]
-    n_pairs = len(pe.i)
-    maha = np.empty((n_pairs, n))
-    prod = np.empty((n_pairs, n))
+    # (K, D, n), (K, n), (K, n): copy-free for a conditional's mixture (it is stored that way).
+    mk = np.ascontiguousarray(mu.reshape((n, k, d)).transpose(1, 2, 0))
+    scales = structure.scales
+    if scales.shape != batch + (k,):
+        scales = np.broadcast_to(scales, batch + (k,))
+    sk = np.ascontiguousarray(scales.reshape((n, k)).T)
+    with np.errstate(divide="ignore"):
+        logw = np.log(w.reshape((n, k)).T)
+    io, jo, vt, lam, logdet_off = pe.off_diagonal
+    const_off = d * LOG_2PI + logdet_off - 2.0 * np.log(2.0)  # -½(... - 2 log 2) = ... + log 2
+    const_diag = -0.5 * (d * LOG_2PI + d * np.log(2.0) + pe.logdet_bases)
+    n_off = len(io)
     block = max(1, min(_STATE_BLOCK, n))
-    proj = np.empty((n_pairs, d, block))
-    den = np.empty((n_pairs, d, block))
-    with np.errstate(over="ignore", under="ignore"):
+    # Block buffers, allocated once per call.
+    proj = np.empty((n_off, d, block))
+    den = np.empty((n_off, d, block))
+    off = np.empty((n_off, block))
+    h = np.empty(n)
+    cut = -(_NEGLIGIBLE + np.log(2.0))
+    with np.errstate(over="ignore", under="ignore", divide="ignore"):
         for a in range(0, n, block):
             b = min(a + block, n)
-            pj, dn = proj[..., : b - a], den[..., : b - a]
-            np.matmul(vt, mk[pe.i, :, a:b] - mk[pe.j, :, a:b], out=pj)  # Vᵀ (μ_i - μ_j)
-            np.multiply(lam, sk[pe.j, None, a:b], out=dn)
-            dn += sk[pe.i, None, a:b]  # s_i + s_j λ_l
-            np.square(pj, out=pj)
-            pj /= dn
-            np.sum(pj, axis=1, out=maha[:, a:b])
-            np.prod(dn, axis=1, out=prod[:, a:b])
-    tiny, huge = np.finfo(float).tiny, np.finfo(float).max
-    bad = ~((prod > tiny) & (prod < huge))
-    logdet = np.log(np.where(bad, 1.0, prod))
-    if bad.any():  # extreme scales: Σ_l log(s_i + s_j λ_l) directly
-        p_idx, s_idx = np.nonzero(bad)
-        den_bad = sk[pe.i[p_idx], s_idx][:, None] + sk[pe.j[p_idx], s_idx][:, None] * pe.eigvals[p_idx]
-        logdet[bad] = np.sum(np.log(den_bad), axis=1)
-    out = maha + logdet
-    out += (pe.logdet_i + d * LOG_2PI)[:, None]
-    out *= -0.5
-    return out.T.reshape(batch + (n_pairs,))
+            w_ = b - a
+            lw, s = logw[:, a:b], sk[:, a:b]
+            # Pairs (k, k): log w_k² N(μ_k | μ_k, 2 s_k S_k); their maximum is the shift.
+            diag = -0.5 * d * np.log(s) + 2.0 * lw + const_diag[:, None]  # (K, block)
+            shift = diag.max(axis=0)
+            diag -= shift
+            total = np.add.reduce(np.exp(diag), axis=0)
+            # Cauchy–Schwarz: the term of a pair i < j is at most log 2 + ½(diag_i + diag_j).
+            # Pairs more than e^-50 below the largest term in every state of the block cannot
+            # change the sum in double precision: skip them.
+            peak = diag.max(axis=1)
+            live = np.flatnonzero(peak[io] + peak[jo] >= 2.0 * cut)
+            m = len(live)
+            if m:
+                if m < n_off:
+                    pi, pj_, pv, pl, pc = io[live], jo[live], vt[live], lam[live], const_off[live]
+                else:
+                    pi, pj_, pv, pl, pc = io, jo, vt, lam, const_off
+                pj, dn, t = proj[:m, :, :w_], den[:m, :, :w_], off[:m, :w_]
+                mb = np.ascontiguousarray(mk[:, :, a:b])  # gathers from a contiguous block are memcpys
+                df = mb[pi]
+                df -= mb[pj_]
+                np.matmul(pv, df, out=pj)  # Vᵀ (μ_i - μ_j)
+                np.multiply(pl, s[pj_][:, None, :], out=dn)
+                dn += s[pi][:, None, :]  # s_i + s_j λ_l
+                np.square(pj, out=pj)
+                pj /= dn
+                # Without the determinant: -½(Mahalanobis + const) + log w_i + log w_j - shift.
+                e = np.add.reduce(pj, axis=1)
+                e += pc[:, None]
+                e *= -0.5
+                e += lw[pi]
+                e += lw[pj_]
+                e -= shift
+                np.multiply.reduce(dn, axis=1, out=t)  # Π_l (s_i + s_j λ_l)
+                if t.min() > _TINY and t.max() < _HUGE:
+                    np.exp(e, out=e)  # e ≤ log 2 + ½ log Π ≤ 355: no overflow
+                    np.sqrt(t, out=t)
+                    e /= t  # exp(e - ½ log Π) without a log per pair
+                else:
+                    e -= 0.5 * np.add.reduce(np.log(dn), axis=1)
+                    np.exp(e, out=e)
+                total += np.add.reduce(e, axis=0)
+            h[a:b] = -(shift + np.log(total))
+    return h.reshape(batch)
 
 
 def renyi2_pairwise(gmm: GaussianMixture) -> np.ndarray:
@@ -109,12 +153,10 @@ def renyi2(gmm: GaussianMixture) -> np.ndarray | float:
     w, mu = gmm.weights, gmm.means
     structure = gmm.structure
     if structure is not None and structure.pairs is not None:
-        pe = structure.pairs
-        ii, jj = pe.i, pe.j
-        log_terms = _pair_log_terms_structured(mu, structure)
-    else:
-        ii, jj = np.triu_indices(gmm.n_components)
-        log_terms = _pair_log_terms_dense(w, mu, gmm.covariances, ii, jj)
+        h = _renyi2_structured(w, mu, structure)
+        return float(h) if np.ndim(h) == 0 else h
+    ii, jj = np.triu_indices(gmm.n_components)
+    log_terms = _pair_log_terms_dense(w, mu, gmm.covariances, ii, jj)
     with np.errstate(divide="ignore"):
         logw = np.log(w)
     multiplicity = np.where(ii == jj, 0.0, np.log(2.0))

@@ -116,9 +116,27 @@ class PairwiseEigen:
         return cls(frozen(ii).astype(int), frozen(jj).astype(int), frozen(logdets[ii]), frozen(vals), frozen(vecs))
 
     @cached_property
-    def eigvecs_t(self) -> np.ndarray:
-        """``(P, D, D)`` the ``Vᵀ``, contiguous (the projection ``Vᵀd`` is a batched matmul)."""
-        return frozen(np.swapaxes(self.eigvecs, 1, 2))
+    def off_diagonal(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The pairs ``i < j`` laid out for a batched evaluation (cached).
+
+        Returns:
+            ``(i, j, Vᵀ, λ, logdet_i)`` of those pairs, with ``Vᵀ`` ``(P', D, D)``
+            contiguous and ``λ`` ``(P', D, 1)``.
+        """
+        off = self.i != self.j
+        i, j = self.i[off], self.j[off]
+        i.setflags(write=False)
+        j.setflags(write=False)
+        vt = frozen(np.swapaxes(self.eigvecs[off], 1, 2))
+        return i, j, vt, frozen(self.eigvals[off][:, :, None]), frozen(self.logdet_i[off])
+
+    @cached_property
+    def logdet_bases(self) -> np.ndarray:
+        """``(K,)`` ``log det S_k`` (from the pairs ``(k, k)``; cached)."""
+        diag = self.i == self.j
+        out = np.empty(int(self.i.max()) + 1)
+        out[self.i[diag]] = self.logdet_i[diag]
+        return frozen(out)
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,281 @@
+"""The Panda task as seen by the active-learning loop: teacher, held-out evaluation, random starts, figures."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from models.errors import ActiveBGMMError, InfeasibleError, InvalidInputError, SolverError
+from models.poe import LinearTracker
+from robot.demonstration import Demonstration, Rollout
+
+from .kinematics import solve_cup_ik, symbolic_fk, tilt
+from .model import HAND_FRAME, load_panda
+from .rollout import rollout, scene_for, success_rate, world_for
+from .teacher import PandaTeacher, goal_configuration
+
+if TYPE_CHECKING:
+    from robot.tasks.panda import PandaTask
+
+__all__ = ["HELD_OUT_SEED", "N_HELD_OUT", "PandaWorld", "held_out_cache_path", "render_queries"]
+
+#: Number of held-out evaluation starts.
+N_HELD_OUT = 30
+#: Seed of the held-out generator (fixed: every run evaluates on the same starts).
+HELD_OUT_SEED = 20240611
+#: Bump when the generator changes, so that stale disk caches are not reused.
+_HELD_OUT_VERSION = 1
+#: Uniform samples drawn per batch by :meth:`PandaWorld.random_start`, and the most batches tried.
+_BATCH = 4096
+_MAX_BATCHES = 1000
+
+_HELD_OUT_MEMORY: dict[str, np.ndarray] = {}
+
+
+def _task_key(task: PandaTask) -> str:
+    blob = json.dumps({"task": task.to_dict(), "n": N_HELD_OUT, "seed": HELD_OUT_SEED,
+                       "version": _HELD_OUT_VERSION}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def held_out_cache_path(task: PandaTask) -> Path:
+    """Disk cache of the held-out starts: ``$XDG_CACHE_HOME`` (or ``~/.cache``)``/active-bgmm-policies/panda/``."""
+    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return root / "active-bgmm-policies" / "panda" / f"held_out-{task.name}-{_task_key(task)}.npy"
+
+
+class PandaWorld:
+    """Everything the loop needs from the simulated Panda world.
+
+    Args:
+        task: the task.
+        seed: seeds the teacher's command noise.
+        noise: std of the teacher's command noise (rad/s).
+    """
+
+    def __init__(self, task: PandaTask, seed: int = 0, noise: float = 0.0):
+        self.task = task
+        self.panda = load_panda()
+        self.collision = world_for(task)
+        self.teacher = PandaTeacher(task, panda=self.panda, collision=self.collision, seed=seed, noise=noise)
+        self._fk = symbolic_fk(self.panda, HAND_FRAME, task.cup.placement)
+        self._fk_batch = self._fk.map(_BATCH)
+
+    @property
+    def dim(self) -> int:
+        return 7
+
+    def initial_starts(self) -> np.ndarray:
+        return np.asarray(self.task.starts)
+
+    def demonstrate(self, start) -> Demonstration:
+        return self.teacher.demonstrate(np.asarray(start, dtype=float))
+
+    # ------------------------------------------------------------------ feasibility
+
+    def feasibility_margin(self, q) -> float:
+        """``min(q − low, high − q, d_min(q) − m, θ_tol − θ(q))``: ``≥ 0`` iff ``q`` is an admissible start.
+
+        ``[low, high]`` is the query region (inside the joint limits), ``d_min``
+        the smallest FCL signed distance of all collision pairs, ``m`` the
+        collision margin and ``θ`` the cup's tilt (units: rad and m mixed; only
+        the sign is meaningful).
+        """
+        q = np.asarray(q, dtype=float)
+        if q.shape != (7,) or not np.all(np.isfinite(q)):
+            raise InvalidInputError(f"feasibility_margin: q must be 7 finite joint angles, got {q.tolist()}")
+        task = self.task
+        limits = float(min(np.min(q - task.low), np.min(task.high - q)))
+        th = float(tilt(task.cup_pose(q)[1]))
+        clearance = self.collision.min_distance(q) - task.tolerances.collision_margin
+        return min(limits, clearance, task.tolerances.tilt - th)
+
+    def _tilt_terms(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(√(R₁₃² + R₂₃²), R₃₃)`` of the cup frame for ``(n, 7)`` configurations."""
+        n = len(Q)
+        f = self._fk_batch if n == _BATCH else self._fk.map(n)
+        R = np.array(f(Q.T)[1]).reshape(3, n, 3)
+        return np.hypot(R[0, :, 2], R[1, :, 2]), R[2, :, 2]
+
+    def random_start(self, rng: np.random.Generator) -> np.ndarray:
+        """A uniformly random feasible start (the paper's random baseline).
+
+        Rejection sampling: uniform configurations in the query region, kept
+        when the cup is upright within tolerance (batched FK; about 0.4 % of
+        the joint box for a 0.15 rad tolerance) and every collision pair is at
+        least the margin apart (FCL). The first accepted sample is returned,
+        so the result is uniform on the feasible set.
+        """
+        task = self.task
+        margin = task.tolerances.collision_margin
+        for _ in range(_MAX_BATCHES):
+            Q = rng.uniform(task.low, task.high, (_BATCH, 7))
+            upright = np.flatnonzero(np.arctan2(*self._tilt_terms(Q)) <= task.tolerances.tilt)
+            for k in upright:
+                if self.collision.is_collision_free(Q[k], margin):
+                    return Q[k]
+        raise InfeasibleError(
+            f"random_start: no feasible configuration among {_MAX_BATCHES * _BATCH} uniform samples of the query region"
+        )
+
+    # ------------------------------------------------------------------ held-out starts
+
+    def held_out_starts(self) -> np.ndarray:
+        """A fixed set of :data:`N_HELD_OUT` feasible starts from which the teacher succeeds.
+
+        Generated once (:meth:`generate_held_out`, ~25 s), then cached in
+        memory and on disk (:func:`held_out_cache_path`, keyed by a hash of
+        the task); a cached file is re-checked with :meth:`feasibility_margin`.
+        """
+        key = _task_key(self.task)
+        starts = _HELD_OUT_MEMORY.get(key)
+        if starts is None:
+            starts = self._load_held_out()
+            if starts is None:
+                starts = self.generate_held_out()
+                self._save_held_out(starts)
+            starts.setflags(write=False)
+            _HELD_OUT_MEMORY[key] = starts
+        return starts
+
+    def _load_held_out(self) -> np.ndarray | None:
+        path = held_out_cache_path(self.task)
+        if not path.is_file():
+            return None
+        try:
+            starts = np.load(path)
+        except (OSError, ValueError) as exc:
+            warnings.warn(f"ignoring unreadable held-out cache {path}: {exc}", stacklevel=3)
+            return None
+        if starts.shape != (N_HELD_OUT, 7) or not all(self.feasibility_margin(q) >= 0 for q in starts):
+            warnings.warn(f"ignoring invalid held-out cache {path}", stacklevel=3)
+            return None
+        return starts
+
+    def _save_held_out(self, starts: np.ndarray) -> None:
+        path = held_out_cache_path(self.task)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+            with os.fdopen(fd, "wb") as fh:
+                np.save(fh, starts)
+            os.replace(tmp, path)
+        except OSError as exc:
+            warnings.warn(f"could not cache the held-out starts in {path}: {exc}", stacklevel=3)
+
+    def generate_held_out(self, n: int = N_HELD_OUT, seed: int = HELD_OUT_SEED) -> np.ndarray:
+        """Deterministically generate ``n`` held-out starts.
+
+        Candidate cup positions are drawn in front of the box's open side
+        faces (a side at random; 6–30 cm beyond its face plane; along the
+        face from 15 cm past one edge to 15 cm past the other; heights from
+        the cavity floor to 10 cm above the cavity top), with a heading
+        towards the target ± 0.3 rad. Each is solved by an upright IK
+        (:func:`robot.panda.kinematics.solve_cup_ik`, tilt ≤ 0.02 rad) within
+        the query region shrunk by 0.05 rad, started from the nearest initial
+        start. A solution is kept if :meth:`feasibility_margin` ``≥ 5 mm``
+        (clear of the limits, the obstacles and the tilt bound) and the
+        teacher demonstrates from it successfully.
+
+        Raises:
+            SolverError: fewer than ``n`` starts in ``100 n`` candidates.
+        """
+        task, box = self.task, self.task.box
+        rng = np.random.default_rng(seed)
+        initial = self.initial_starts()
+        initial_cups = np.array([task.cup_pose(q)[0] for q in initial])
+        sides = [s for s in box.open_sides if s[1] in "xy"]
+        half = box.inner_size / 2
+        lower, upper = task.low + 0.05, task.high - 0.05
+        out: list[np.ndarray] = []
+        tried = 0
+        while len(out) < n and tried < 100 * n:
+            tried += 1
+            side = sides[rng.integers(len(sides))]
+            axis = "xyz".index(side[1])
+            other = 1 - axis
+            local = np.zeros(3)
+            local[axis] = (1 if side[0] == "+" else -1) * (half[axis] + box.wall_thickness + task.cup.radius
+                                                            + rng.uniform(0.06, 0.30))
+            local[other] = rng.uniform(-half[other] - 0.15, half[other] + 0.15)
+            local[2] = rng.uniform(-half[2] + task.cup.height / 2, half[2] + 0.10)
+            p = box.position + box.rotation @ local
+            to_target = task.target.position - p
+            yaw = math.atan2(to_target[1], to_target[0]) + rng.uniform(-0.3, 0.3)
+            q0 = initial[int(np.argmin(np.linalg.norm(initial_cups - p, axis=1)))] + rng.normal(0.0, 0.05, 7)
+            res = solve_cup_ik(self._fk, p, q0, lower, upper, yaw=yaw, max_tilt=0.02)
+            if not res.success or self.feasibility_margin(res.q) < 0.005:
+                continue
+            try:
+                self.teacher.demonstrate(res.q)
+            except ActiveBGMMError:
+                continue
+            out.append(res.q)
+        if len(out) < n:
+            raise SolverError(f"held-out generation found only {len(out)} of {n} starts in {tried} candidates")
+        return np.array(out)
+
+    # ------------------------------------------------------------------ policies
+
+    def stabilizer(self) -> LinearTracker:
+        """The LQR tracker toward the goal configuration (``q_{t+1} = q_t + dt u``)."""
+        return LinearTracker(goal_configuration(self.task), self.task.dt)
+
+    def success_rate(self, policy, starts=None) -> float:
+        """Fraction of successful mean-action rollouts of ``policy`` from the held-out starts."""
+        starts = self.held_out_starts() if starts is None else starts
+        return success_rate(self.task, policy, starts, mode="mean", world=self.collision)
+
+    def rollout(self, policy, start, **kw) -> Rollout:
+        kw.setdefault("world", self.collision)
+        return rollout(self.task, policy, start, **kw)
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def _requested(learner: Any) -> np.ndarray:
+    """The configurations a learner asked the teacher for (or, with none, its last planned queries)."""
+    asked = list(getattr(learner, "demonstrated_from", []) or [])
+    if not asked:
+        results = getattr(learner, "results", None) or []
+        if results:
+            asked = [np.asarray(q.x) for q in results[-1].queries]
+    return np.array(asked, dtype=float).reshape(-1, 7)
+
+
+def render_queries(learners: dict, out: Path) -> list[Path]:
+    """Render the initial demonstration starts and the first learner's queries (like the paper's Fig. 6).
+
+    Args:
+        learners: ``(strategy, seed) → learner`` with ``.world`` (a
+            :class:`PandaWorld`), ``.demonstrations`` and ``.demonstrated_from``.
+        out: output folder.
+
+    Returns:
+        The written PNGs: ``panda_initial_starts.png`` and, when the first
+        learner requested any configuration, ``panda_queries.png``.
+    """
+    from .scene import render_configurations
+
+    if not learners:
+        return []
+    out = Path(out)
+    learner = next(iter(learners.values()))
+    world = learner.world
+    model = scene_for(world.task)
+    n_init = len(world.initial_starts())
+    initial = np.array([d.start for d in learner.demonstrations[:n_init]])
+    paths = [render_configurations(model, initial, out / "panda_initial_starts.png")]
+    asked = _requested(learner)
+    if len(asked):
+        paths.append(render_configurations(model, asked, out / "panda_queries.png"))
+    return paths
