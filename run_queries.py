@@ -77,12 +77,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _defaults(task) -> dict:
-    if task.kind == "panda":
-        return {"n_components": 20, "q_components": 10}
-    return {"n_components": 10, "q_components": 6}
-
-
 def _fmt(x) -> str:
     return "[" + ", ".join(f"{v:+.3f}" for v in x) + "]" if x is not None else "-"
 
@@ -139,9 +133,6 @@ def main(argv=None) -> int:
 
     from planner.loop import ActiveLearner
 
-    d = _defaults(task)
-    n_components = args.n_components or d["n_components"]
-    q_components = args.q_components or d["q_components"]
     strategies = ("active", "random") if args.strategy == "both" else (args.strategy,)
     summary = {
         "task": task.name,
@@ -161,8 +152,8 @@ def main(argv=None) -> int:
                     world,
                     strategy=strategy,
                     seed=seed,
-                    n_components=n_components,
-                    q_components=q_components,
+                    n_components=args.n_components,
+                    q_components=args.q_components,
                     n_queries=max(args.n_queries, 3),
                     problem_options={"beta": args.beta},
                 )

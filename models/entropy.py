@@ -39,10 +39,13 @@ def _renyi2_structured(w: np.ndarray, mu: np.ndarray, structure) -> np.ndarray:
     and for ``i = j`` (``d = 0``) ``log det(2 s_i S_i) = log det S_i + D log(2 s_i)``.
 
     Evaluated block by block with the states innermost (``(P, D, block)`` arrays: long
-    vectorised loops that stay in cache); ``Σ_l log`` is the log of the product (one log
-    per pair instead of ``D``) unless a product leaves the normal range. The log-sum-exp
-    is shifted by the largest diagonal term: by Cauchy–Schwarz every cross term is at
-    most that plus ``log 2``, so nothing overflows and the sum is at least 1.
+    vectorised loops that stay in cache). The log-sum-exp is shifted by the largest
+    diagonal term: by Cauchy–Schwarz (``∫p_i p_j ≤ (∫p_i² ∫p_j²)^½``) a cross term is at
+    most ``log 2 + ½(diag_i + diag_j)``, so nothing overflows, the sum is at least 1, and
+    pairs whose bound is ``e^-50`` below the largest term in every state of a block are
+    skipped (they cannot change the double-precision sum; neighbouring states, as in a
+    grid or a path, skip many). ``exp(-½ Σ_l log(s_i + s_j λ_l))`` is taken as
+    ``1/sqrt(Π_l (s_i + s_j λ_l))`` unless a product leaves the normal range.
     """
     pe = structure.pairs
     k, d = mu.shape[-2:]

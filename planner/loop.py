@@ -13,7 +13,7 @@ from models.entropy import renyi2
 from models.errors import ActiveBGMMError, InvalidInputError
 from models.poe import LinearTracker, ProductOfExperts
 
-from .problems import build_problem
+from .problems import DEFAULTS, build_problem
 from .query import QueryPlanner, QueryResult
 
 __all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES"]
@@ -77,7 +77,8 @@ class ActiveLearner:
         strategy: ``"active"`` (the paper's query) or ``"random"`` (a uniformly
             random feasible start; ``q`` is still fitted, to monitor ``H2(q)``).
         seed: seeds the BGMM, the planner and the random strategy.
-        n_components: BGMM components; q_components: components of ``q``.
+        n_components, q_components, n_draws: BGMM components, components of
+            ``q`` and draws per component (default: :data:`planner.problems.DEFAULTS`).
         n_queries: queries returned per round (the first is demonstrated; the
             others are fallbacks when the teacher cannot serve it).
         problem_options: passed to :func:`planner.problems.build_problem` (e.g. ``beta``).
@@ -90,8 +91,9 @@ class ActiveLearner:
         *,
         strategy: str = "active",
         seed: int = 0,
-        n_components: int = 10,
-        q_components: int = 6,
+        n_components: int | None = None,
+        q_components: int | None = None,
+        n_draws: int | None = None,
         n_queries: int = 3,
         problem_options: dict | None = None,
         planner_options: dict | None = None,
@@ -99,6 +101,10 @@ class ActiveLearner:
     ):
         if strategy not in STRATEGIES:
             raise InvalidInputError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+        defaults = DEFAULTS.get(getattr(world.task, "kind", ""), DEFAULTS["point2d"])
+        n_components = n_components or defaults["n_components"]
+        q_components = q_components or defaults["q_components"]
+        n_draws = n_draws or defaults["n_draws"]
         self.world = world
         self.strategy = strategy
         self.seed = int(seed)
@@ -108,7 +114,15 @@ class ActiveLearner:
         self.demonstrations = [world.demonstrate(s) for s in world.initial_starts()]
         self._fit()
         problem = build_problem(world.task, self.policy, **(problem_options or {}))
-        opts = {"n_components": q_components, "seed": self.seed, "feasibility": problem.feasibility}
+        opts = {
+            "n_components": q_components,
+            "n_draws": n_draws,
+            "extra_starts": defaults["extra_starts"],
+            "seed": self.seed,
+            "feasibility": problem.feasibility,
+        }
+        if defaults["qfit_max_iter"] is not None:
+            opts["qfit_options"] = {"max_iter": defaults["qfit_max_iter"]}
         opts.update(planner_options or {})
         self.planner = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high, **opts)
         self.tracker = world.stabilizer()

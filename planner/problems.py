@@ -15,7 +15,14 @@ from .terms.base import Term
 from .terms.information_density import InformationDensity
 from .terms.region_prior import RegionPrior
 
-__all__ = ["Problem", "point2d_problem", "build_problem"]
+__all__ = ["Problem", "point2d_problem", "build_problem", "DEFAULTS"]
+
+#: Per task kind: BGMM components, q components, draws per q component, q-fit
+#: iteration cap (None: the fit's own default), extra uniform IPOPT starts. Measured trade-offs in README.md.
+DEFAULTS = {
+    "point2d": {"n_components": 8, "q_components": 6, "n_draws": 8, "qfit_max_iter": None, "extra_starts": 6},
+    "panda": {"n_components": 20, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0},
+}
 
 
 @dataclass(frozen=True)

@@ -99,7 +99,8 @@ class TestConditioning:
         rng = np.random.default_rng(2)
         K, D = 3, 3
         A = rng.standard_normal((K, D, D))
-        joint = StudentTMixture([0.2, 0.3, 0.5], rng.standard_normal((K, D)), A @ np.swapaxes(A, 1, 2) + 0.2 * np.eye(D), [3.5, 6.0, 20.0])
+        scales = A @ np.swapaxes(A, 1, 2) + 0.2 * np.eye(D)
+        joint = StudentTMixture([0.2, 0.3, 0.5], rng.standard_normal((K, D)), scales, [3.5, 6.0, 20.0])
         con = TMixtureConditioner(joint, 1)
         for x in [-2.0, 0.3, 4.0]:
             c = con.condition(np.array([x])).as_student_t()
@@ -131,7 +132,8 @@ class TestConditioning:
 
     def test_aleatoric_is_state_independent(self, policy_2d):
         c = policy_2d.condition(random_states(np.random.default_rng(5), 10, radius=50.0))
-        assert_allclose(c.aleatoric_scales, np.broadcast_to(c.aleatoric_scales[0], c.aleatoric_scales.shape), rtol=1e-14)
+        al = c.aleatoric_scales
+        assert_allclose(al, np.broadcast_to(al[0], al.shape), rtol=1e-14)
 
     def test_epistemic_vanishes_at_component_input_mean(self, policy_2d):
         m_in = policy_2d.predictive_.locations[:, :2]
@@ -145,7 +147,8 @@ class TestConditioning:
         c = policy_2d.condition(t[:, None] * d)
         assert np.all(np.diff(c.epistemic_factor, axis=0) > 0)  # every component, beyond the data
         inside = renyi2(policy_2d.condition(np.linspace(0, 1, 5)[:, None] * d).moment_matched("epistemic"))
-        far = renyi2(policy_2d.condition(np.array([3.0, 10, 30, 100, 1e3, 1e4, 1e5])[:, None] * d).moment_matched("epistemic"))
+        t_far = np.array([3.0, 10, 30, 100, 1e3, 1e4, 1e5])
+        far = renyi2(policy_2d.condition(t_far[:, None] * d).moment_matched("epistemic"))
         assert np.all(np.diff(far) > 0) and far[0] > inside.max()
         # Far away the whole conditional scales with the distance: H2 grows by Du·log(10) per decade.
         assert abs((far[-1] - far[-2]) - np.log(10.0)) < 1e-2

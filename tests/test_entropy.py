@@ -119,6 +119,22 @@ class TestStructuredFastPath:
             mm = policy_2d.condition(X).moment_matched(part)
             assert_allclose(renyi2(mm), renyi2_pairwise(mm), rtol=1e-12, atol=1e-10)
 
+    def test_well_separated_components_along_a_path(self):
+        # Far-apart, narrow components: along a path most pairs are negligible in whole blocks of
+        # states (the fast path skips them); the result must still equal the full pairwise sum.
+        rng = np.random.default_rng(35)
+        k, dx, du = 8, 2, 3
+        d = dx + du
+        a = rng.standard_normal((k, d, d)) * 0.1
+        scales = a @ np.swapaxes(a, 1, 2) + 0.01 * np.eye(d)
+        joint = StudentTMixture(rng.dirichlet(np.ones(k)), 20.0 * rng.standard_normal((k, d)), scales, np.full(k, 40.0))
+        con = TMixtureConditioner(joint, dx)
+        t = np.linspace(0.0, 1.0, 500)[:, None]
+        X = con.m_in[0] + t * (con.m_in[1] - con.m_in[0])
+        for part in ("total", "epistemic"):
+            mm = con.condition(X).moment_matched(part)
+            assert_allclose(renyi2(mm), renyi2_pairwise(mm), rtol=1e-12, atol=1e-11)
+
     def test_batched_equals_per_element(self):
         rng = np.random.default_rng(33)
         con = random_conditioner(rng)

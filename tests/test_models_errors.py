@@ -106,7 +106,8 @@ class TestFittedPolicyInput:
             policy.condition([0.0, np.nan])
 
     def test_invalid_part(self, policy):
-        with pytest.raises(InvalidInputError, match=r"part must be one of \('total', 'aleatoric', 'epistemic'\), got 'noise'"):
+        msg = r"part must be one of \('total', 'aleatoric', 'epistemic'\), got 'noise'"
+        with pytest.raises(InvalidInputError, match=msg):
             policy.condition(np.zeros(2)).moment_matched("noise")
 
     def test_batched_as_student_t_needs_index(self, policy):

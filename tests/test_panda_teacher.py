@@ -129,6 +129,35 @@ def test_demonstration_from_a_held_out_start(task, world, fresh):
     assert touching == [] and tilts.max() <= task.tolerances.tilt and demo.reached
 
 
+def test_planned_path_respects_the_speed_profile(task, world):
+    path = world.teacher.plan(task.starts[3])
+    np.testing.assert_array_equal(path.at(0.0), task.starts[3])
+    np.testing.assert_allclose(path.at(path.duration + 1.0), world.teacher.goal, atol=1e-12)
+    h = 1e-3
+    t = np.arange(0.0, path.duration, h)
+    speed = np.abs(np.diff(path.at(t), axis=0)).max(axis=1) / h  # finite differences
+    assert speed.max() <= world.teacher.speed * (1 + 1e-6)
+    assert speed.max() >= 0.95 * world.teacher.speed  # it does cruise
+    s_dot = np.diff(path.arc_at(t)) / h  # the path speed ṡ: trapezoidal, rises and falls at accel
+    assert np.abs(np.diff(s_dot)).max() / h <= world.teacher.accel * (1 + 1e-3)
+    assert path.arc_at(path.duration) == pytest.approx(path.length)
+    # the knots are upright
+    tilts = np.array([tilt(task.cup_pose(q)[1]) for q in path.knots])
+    assert tilts.max() <= task.tolerances.tilt / 2
+
+
+def test_goal_configuration_by_ik_when_the_task_has_none(task):
+    from robot.panda.teacher import goal_configuration
+    from robot.tasks.panda import PandaTask
+
+    data = task.to_dict()
+    del data["target"]["configuration"]
+    other = PandaTask.from_dict(data, "no-goal-configuration")
+    q = goal_configuration(other)
+    assert np.linalg.norm(other.cup_pose(q)[0] - other.target.position) < 1e-3
+    assert other.infeasibility(q) is None
+
+
 def test_pre_insertion_point_is_outside_the_box(task):
     for side in task.box.open_sides:
         local = task.box.to_local(pre_insertion_point(task, side))

@@ -45,7 +45,11 @@ def conditioner_2d():
 class TestLinearTracker:
     @pytest.mark.parametrize(
         "dt, q, r",
-        [(0.1, 1.0, 1.0), (0.01, 10.0, 0.1), (0.5, np.diag([1.0, 2.0, 5.0]), np.array([[1.0, 0.2, 0], [0.2, 2.0, 0], [0, 0, 0.5]]))],
+        [
+            (0.1, 1.0, 1.0),
+            (0.01, 10.0, 0.1),
+            (0.5, np.diag([1.0, 2.0, 5.0]), np.array([[1.0, 0.2, 0], [0.2, 2.0, 0], [0, 0, 0.5]])),
+        ],
     )
     def test_gain_solves_dare(self, dt, q, r):
         d = 3

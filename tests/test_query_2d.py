@@ -9,12 +9,13 @@ import pytest
 
 from models import BGMMPolicy
 from planner.figures import grid
-from planner.problems import build_problem
+from planner.problems import DEFAULTS, build_problem
 from planner.query import QueryPlanner, QueryResult
 from robot.point2d.world import Point2DWorld
 from robot.tasks import load_task
 
 LAYOUTS = ["reach2d", "reach2d_corridor"]
+D = DEFAULTS["point2d"]
 
 
 def _clearance_by_hand(x, task):
@@ -35,11 +36,13 @@ def planned(request):
     task = load_task(request.param)
     world = Point2DWorld(task)
     demos = [world.demonstrate(s) for s in world.initial_starts()]
-    policy = BGMMPolicy(10, random_state=0).fit(
+    policy = BGMMPolicy(D["n_components"], random_state=0).fit(
         np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
     )
     problem = build_problem(task, policy)
-    planner = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high, feasibility=problem.feasibility)
+    planner = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high,
+                           n_components=D["q_components"], n_draws=D["n_draws"],
+                           extra_starts=D["extra_starts"], feasibility=problem.feasibility)
     result = planner.plan(n_queries=3)
     return task, policy, planner, result
 
@@ -68,12 +71,19 @@ def test_best_query_is_the_global_maximum_of_a_dense_grid(planned):
 
 
 def test_each_query_is_a_local_maximum_among_feasible_neighbours(planned):
+    """No point of a small ball keeping the planner's clearance scores higher.
+
+    The NLP keeps ``margin + bias`` with the smooth distance (``BoxClearance.bias``
+    bounds its over-estimate), so that is the clearance the neighbours keep here.
+    """
     task, _, planner, result = planned
+    (con,) = planner.solver.constraints
+    clearance = task.query_margin + con.bias(con.tau, 2)
     rng = np.random.default_rng(0)
     for q in result.candidates:
         x = np.array(q.x)
         ball = x + 0.02 * rng.uniform(-1, 1, (3000, 2))
-        ok = np.array([_clearance_by_hand(p, task) >= task.query_margin for p in ball])
+        ok = np.array([_clearance_by_hand(p, task) >= clearance for p in ball])
         ok &= np.all((ball >= task.low) & (ball <= task.high), axis=1)
         vals = planner.target.evaluate(ball[ok])
         assert vals.max() <= q.log_target + 1e-7
@@ -94,15 +104,24 @@ def test_first_query_comes_from_the_highest_weight_component_that_converged(plan
     assert len(set(xs)) == len(xs)  # distinct
 
 
+def test_q_fit_decreases_its_objective(planned):
+    _, _, planner, result = planned
+    fit = planner.qfit.fit(planner.target.parameters(), init=planner.initial_q())
+    assert fit.kl_history[-1] < fit.kl_history[0]
+    assert all(b <= a + 1e-12 for a, b in zip(fit.kl_history, fit.kl_history[1:]))
+    assert fit.kl == pytest.approx(result.q_kl)
+
+
 def test_q_fit_puts_a_weighted_component_near_the_grid_maximum(planned):
     task, _, planner, result = planned
     _, _, pts = grid(task.low, task.high, 201)
     free = np.array([_clearance_by_hand(p, task) >= task.query_margin for p in pts])
     vals = planner.target.evaluate(pts)
     x_max = pts[free][np.argmax(vals[free])]
-    d = np.linalg.norm(result.q.means - x_max, axis=1)
-    near = d < 0.3
-    assert near.any() and result.q.weights[near].max() > 0.1
+    # within two standard deviations (Mahalanobis) of a component holding >= 10 % of the mass
+    diff = x_max - result.q.means
+    maha = np.sqrt(np.einsum("ki,kij,kj->k", diff, np.linalg.inv(result.q.covariances), diff))
+    assert np.any((maha < 2.0) & (result.q.weights >= 0.1))
 
 
 def test_result_is_immutable_and_serialises(planned):
@@ -118,7 +137,9 @@ def test_result_is_immutable_and_serialises(planned):
 def test_same_seed_gives_the_same_queries(planned):
     task, policy, planner, result = planned
     problem = build_problem(task, policy)
-    again = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high, feasibility=problem.feasibility)
+    again = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high,
+                         n_components=D["q_components"], n_draws=D["n_draws"],
+                           extra_starts=D["extra_starts"], feasibility=problem.feasibility)
     res2 = again.plan(n_queries=3)
     assert [q.x for q in res2.queries] == [q.x for q in result.queries]
     assert res2.q_entropy == result.q_entropy

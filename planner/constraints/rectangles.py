@@ -23,7 +23,7 @@ def smooth_box_distance(x, center, half_size, tau: float):
     With ``|z|_τ = sqrt(z² + τ²)``, ``softplus_τ`` and the log-sum-exp max::
 
         q_i = |x_i - c_i|_τ - h_i
-        d   = sqrt(Σ_i softplus_τ(q_i)²) - softplus_τ(-smax_τ(q))
+        d   = sqrt(Σ_i softplus_τ(q_i)² + τ²) - softplus_τ(-smax_τ(q))
 
     It is C∞ and satisfies ``d_exact - τ ln 2 <= d <= d_exact + bias(τ, n)``
     with :meth:`BoxClearance.bias` (the upper bound is what feasibility needs).
@@ -31,7 +31,8 @@ def smooth_box_distance(x, center, half_size, tau: float):
     n = len(center)
     q = [ca.sqrt((x[i] - center[i]) ** 2 + tau**2) - half_size[i] for i in range(n)]
     qv = ca.vertcat(*q)
-    outside = ca.sqrt(ca.sumsqr(ca.vertcat(*[_softplus(qi, tau) for qi in q])))
+    # + τ² keeps the root differentiable where every softplus underflows to 0.
+    outside = ca.sqrt(ca.sumsqr(ca.vertcat(*[_softplus(qi, tau) for qi in q])) + tau**2)
     smax = tau * ca.logsumexp(qv / tau)
     return outside - _softplus(-smax, tau)
 
@@ -51,7 +52,7 @@ class BoxClearance(Constraint):
 
     name = "box_clearance"
 
-    def __init__(self, centers, half_sizes, margin: float = 0.0, tau: float = 1e-3):
+    def __init__(self, centers, half_sizes, margin: float = 0.0, tau: float = 1e-4):
         c = np.atleast_2d(np.asarray(centers, dtype=float))
         h = np.atleast_2d(np.asarray(half_sizes, dtype=float))
         if c.shape != h.shape:
@@ -65,8 +66,8 @@ class BoxClearance(Constraint):
 
     @staticmethod
     def bias(tau: float, dim: int) -> float:
-        """Upper bound of ``d - d_exact``: ``τ(1 + ln 2)·√n + τ(1 + ln n)``."""
-        return tau * (1 + np.log(2)) * np.sqrt(dim) + tau * (1 + np.log(dim))
+        """Upper bound of ``d - d_exact``: ``τ(1 + ln 2)·√n + τ + τ(1 + ln n)``."""
+        return tau * (1 + np.log(2)) * np.sqrt(dim) + tau + tau * (1 + np.log(dim))
 
     def rows(self, x):
         dim = self.centers.shape[1]

@@ -124,8 +124,9 @@ def goal_configuration(task: PandaTask) -> np.ndarray:
 
     ``task.target.configuration`` if given, otherwise an upright IK
     (:func:`robot.panda.kinematics.solve_cup_ik`) with heading
-    ``task.target.yaw`` and clearance ``≥ collision_margin + 1 cm``, from the
-    Panda's neutral posture.
+    ``task.target.yaw``: first without collisions from the initial start
+    whose cup is nearest the target, then from that solution with clearance
+    ``≥ collision_margin + 1 cm``.
 
     Raises:
         SolverError: no IK solution was found.
@@ -134,9 +135,12 @@ def goal_configuration(task: PandaTask) -> np.ndarray:
         return task.target.configuration
     panda, world = load_panda(), world_for(task)
     fk = symbolic_fk(panda, HAND_FRAME, task.cup.placement)
+    cups = np.array([task.cup_pose(q)[0] for q in task.starts])
+    q0 = task.starts[int(np.argmin(np.linalg.norm(cups - task.target.position, axis=1)))]
+    free = solve_cup_ik(fk, task.target.position, q0, panda.lower, panda.upper, yaw=task.target.yaw)
     distances = NumericCallback("goal_distances", 7, world.n_pairs, fun_and_jac=world.distances_and_jacobian)
     res = solve_cup_ik(
-        fk, task.target.position, panda.neutral(), panda.lower, panda.upper, yaw=task.target.yaw,
+        fk, task.target.position, free.q, panda.lower, panda.upper, yaw=task.target.yaw,
         constraint=distances, constraint_lower=task.tolerances.collision_margin + 0.01,
     )
     if not res.success:
