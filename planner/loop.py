@@ -113,7 +113,7 @@ class ActiveLearner:
         self.policy = BGMMPolicy(n_components, random_state=self.seed, **(policy_options or {}))
         self.demonstrations = [world.demonstrate(s) for s in world.initial_starts()]
         self._fit()
-        problem = build_problem(world.task, self.policy, **(problem_options or {}))
+        problem = build_problem(world.task, self.policy, world=world, **(problem_options or {}))
         opts = {
             "n_components": q_components,
             "n_draws": n_draws,

@@ -15,31 +15,33 @@ from .terms.upright import UprightPrior
 __all__ = ["panda_problem"]
 
 
-def panda_problem(task, policy, beta: float = 0.0, limit_sigma: float = 0.05, upright_sigma: float | None = None,
-                  collision=None) -> Problem:
+def panda_problem(task, policy, beta: float = 1.0, limit_sigma: float = 0.05, upright_sigma: float | None = None,
+                  world=None) -> Problem:
     """``H2(p_ep(q̇|q)) + f_limits(q) + log p_upright(q) [+ β log p_sim(q)]`` (paper §V.B).
 
     Constraints of the NLP: every (body, obstacle) and self-collision pair
     of the FCL world at least ``task.tolerances.collision_margin`` apart (a
-    numeric Callback, one row per pair), and the cup tilt within
+    numeric Callback, one row per pair, its curvature neglected), and the cup tilt within
     ``task.tolerances.tilt``. The box bounds are the query region's joint ranges.
-    The exact check, independent of the NLP, is the task's own
-    (limits, tilt, FCL distances with the margin).
+    The exact check, independent of the NLP, is the world's
+    ``feasibility_margin`` (query region, FCL distances with the margin, tilt).
 
     Args:
         task: a ``PandaTask``; policy: the fitted ``BGMMPolicy`` (Dx = Du = 7).
-        beta: weight of the Gaussian region prior on the joint ranges (0: off; the
-            paper uses the joint-limit barriers instead).
+        beta: weight of the Gaussian region prior ``p_sim`` on the joint ranges
+            (0: off). It keeps the queries away from the joint extremes, where
+            the unbounded growth of the epistemic entropy would push them.
         limit_sigma: width of the log-CDF joint-limit barriers (rad).
         upright_sigma: tilt scale of the upright prior (default: half the tolerance).
-        collision: a ``robot.panda.collision.CollisionWorld`` (built when ``None``).
+        world: the ``robot.panda.world.PandaWorld`` whose FCL world and exact
+            ``feasibility_margin`` are used (built when ``None``).
     """
-    from robot.panda.collision import CollisionWorld
-    from robot.panda.kinematics import symbolic_fk, tilt, tilt_versine
-    from robot.panda.model import HAND_FRAME, load_panda
+    from robot.panda.kinematics import symbolic_fk, tilt_versine
+    from robot.panda.model import HAND_FRAME
+    from robot.panda.world import PandaWorld
 
-    panda = load_panda()
-    world = collision if collision is not None else CollisionWorld(panda, task)
+    world = world if world is not None else PandaWorld(task)
+    panda, collision = world.panda, world.collision
     fk = symbolic_fk(panda, HAND_FRAME, task.cup.placement)
 
     def versine(q):
@@ -56,16 +58,12 @@ def panda_problem(task, policy, beta: float = 0.0, limit_sigma: float = 0.05, up
     if beta > 0:
         terms.append(RegionPrior(low, high, beta=beta))
     constraints = [
-        NumericConstraint(panda.nq, world.n_pairs, tol.collision_margin, np.inf,
-                          fun_and_jac=world.distances_and_jacobian, name="collision"),
+        # zero_curvature: the distances' second derivatives are neglected, so IPOPT keeps
+        # the exact Hessian of the target (measured: converges in 20-70 iterations, where
+        # the limited-memory Hessian wanders past 300 on FCL's noisy distances).
+        NumericConstraint(panda.nq, collision.n_pairs, tol.collision_margin, np.inf,
+                          fun_and_jac=collision.distances_and_jacobian, name="collision", zero_curvature=True),
         ExpressionConstraint(versine, -np.inf, 1.0 - np.cos(tol.tilt), name="tilt"),
     ]
 
-    def feasibility(q: np.ndarray) -> float:
-        q = np.asarray(q, dtype=float)
-        limits = float(min(np.min(q - panda.lower), np.min(panda.upper - q)))
-        clearance = float(world.min_distance(q)) - tol.collision_margin
-        upright = tol.tilt - float(tilt(task.cup_pose(q)[1]))
-        return min(limits, clearance, upright)
-
-    return Problem(terms, constraints, low, high, feasibility)
+    return Problem(terms, constraints, low, high, world.feasibility_margin)

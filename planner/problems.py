@@ -67,13 +67,13 @@ def point2d_problem(task, policy, beta: float = 1.0) -> Problem:
     return Problem(terms, constraints, np.asarray(task.low), np.asarray(task.high), feasibility)
 
 
-def build_problem(task, policy, **options) -> Problem:
-    """Dispatch on ``task.kind``."""
+def build_problem(task, policy, world=None, **options) -> Problem:
+    """Dispatch on ``task.kind`` (``world``: the simulated world, used by the Panda's exact checks)."""
     kind = getattr(task, "kind", None)
     if kind == "point2d":
         return point2d_problem(task, policy, **options)
     if kind == "panda":
         from .panda_problem import panda_problem
 
-        return panda_problem(task, policy, **options)
+        return panda_problem(task, policy, world=world, **options)
     raise InvalidInputError(f"no query problem for task kind {kind!r}")

@@ -42,10 +42,23 @@ class _Evaluator:
 
 
 class _JacobianCallback(ca.Callback):
-    def __init__(self, name, evaluator, n_in, n_out, opts):
+    def __init__(self, name, evaluator, n_in, n_out, opts, zero_curvature=False):
         ca.Callback.__init__(self)
         self.evaluator, self.n_in_, self.n_out_ = evaluator, n_in, n_out
+        self.zero_curvature = zero_curvature
         self.construct(name, opts)
+
+    def has_jacobian(self, *args):
+        return self.zero_curvature
+
+    def get_jacobian(self, name, inames, onames, opts):
+        # Second derivatives declared structurally zero (constraint curvature neglected).
+        x = ca.SX.sym("x", self.n_in_)
+        y = ca.SX.sym("y", self.n_out_)
+        j = ca.SX.sym("j", self.n_out_, self.n_in_)
+        nj = self.n_out_ * self.n_in_
+        zeros = [ca.SX(ca.Sparsity(nj, self.n_in_)), ca.SX(ca.Sparsity(nj, self.n_out_))]
+        return ca.Function(name, [x, y, j], zeros, inames, onames, opts)
 
     def get_n_in(self):
         return 2
@@ -67,12 +80,17 @@ class NumericCallback(ca.Callback):
     """``x (n_in,) -> f(x) (n_out,)`` as a CasADi function with a user Jacobian.
 
     It has no Hessian: an NLP containing it must use IPOPT's
-    ``hessian_approximation="limited-memory"``. The Jacobian callback is kept
-    as an attribute so it is not garbage-collected while CasADi uses it.
+    ``hessian_approximation="limited-memory"``, unless ``zero_curvature`` is
+    set, which declares its second derivatives zero (the constraint's
+    curvature is neglected in the Lagrangian Hessian, as in Gauss-Newton),
+    so the rest of the NLP keeps its exact Hessian. The Jacobian callback is
+    kept as an attribute so it is not garbage-collected while CasADi uses it.
     """
 
-    def __init__(self, name: str, n_in: int, n_out: int, fun=None, jac=None, fun_and_jac=None, opts=None):
+    def __init__(self, name: str, n_in: int, n_out: int, fun=None, jac=None, fun_and_jac=None, opts=None,
+                 zero_curvature: bool = False):
         ca.Callback.__init__(self)
+        self.zero_curvature = bool(zero_curvature)
         if fun_and_jac is None and (fun is None or jac is None):
             raise InvalidInputError("NumericCallback needs fun and jac, or fun_and_jac")
         self.evaluator = _Evaluator(fun, jac, fun_and_jac)
@@ -104,7 +122,7 @@ class NumericCallback(ca.Callback):
         return True
 
     def get_jacobian(self, name, inames, onames, opts):
-        self._jac_cb = _JacobianCallback(name, self.evaluator, self.n_in_, self.n_out_, opts)
+        self._jac_cb = _JacobianCallback(name, self.evaluator, self.n_in_, self.n_out_, opts, self.zero_curvature)
         return self._jac_cb
 
 
@@ -113,14 +131,15 @@ class NumericConstraint(Constraint):
 
     Either pass ``fun`` and ``jac``, or ``fun_and_jac(x) -> (f, J)`` when both
     come from one computation (e.g. collision distances and their gradients).
+    With ``zero_curvature`` the NLP keeps IPOPT's exact Hessian of everything
+    else (see :class:`NumericCallback`); otherwise it switches to limited memory.
     """
 
-    exact_hessian = False
-
     def __init__(self, n_in: int, n_out: int, lb, ub, fun: Callable | None = None, jac: Callable | None = None,
-                 fun_and_jac: Callable | None = None, name: str = "numeric"):
+                 fun_and_jac: Callable | None = None, name: str = "numeric", zero_curvature: bool = False):
         self.name = name
-        self.callback = NumericCallback(name, n_in, n_out, fun, jac, fun_and_jac)
+        self.exact_hessian = bool(zero_curvature)
+        self.callback = NumericCallback(name, n_in, n_out, fun, jac, fun_and_jac, zero_curvature=zero_curvature)
         self.lb = np.broadcast_to(np.asarray(lb, dtype=float), (int(n_out),)).copy()
         self.ub = np.broadcast_to(np.asarray(ub, dtype=float), (int(n_out),)).copy()
 
