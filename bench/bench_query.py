@@ -231,8 +231,9 @@ def one_repeat(task, world, demos, args) -> dict:
     rng = np.random.default_rng([SEED, 99])
     if kind == "point2d":
         grid = grid_baseline(problem, planner.target, p, args.grid)
-        n_matched = max(2, int(np.sqrt(t["plan"] / (grid["seconds"] / args.grid**2))))
-        methods += [grid, grid_baseline(problem, planner.target, p, n_matched)]
+        if args.grid_matched is None:  # fixed by the first repeat, so that every repeat runs the same grid
+            args.grid_matched = max(2, int(np.sqrt(t["plan"] / (grid["seconds"] / args.grid**2))))
+        methods += [grid, grid_baseline(problem, planner.target, p, args.grid_matched)]
         methods[-1]["name"] += " (time-matched)"
     else:
         methods.append(random_baseline(world, problem, planner.target, p, t["plan"], rng))
@@ -359,6 +360,8 @@ def main(argv=None) -> int:
     ap.add_argument("--task", choices=("reach2d", "panda"), default="reach2d")
     ap.add_argument("--repeats", type=int, default=None, help="default 3 for reach2d, 1 for panda")
     ap.add_argument("--grid", type=int, default=400, help="2D grid points per axis (default 400)")
+    ap.add_argument("--grid-matched", type=int, default=None,
+                    help="points per axis of the time-matched 2D grid (default: from the first repeat's timing)")
     ap.add_argument("--fcl-configs", type=int, default=200, help="configurations for the FCL timing")
     args = ap.parse_args(argv)
     repeats = args.repeats or (3 if args.task == "reach2d" else 1)
