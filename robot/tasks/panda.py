@@ -55,7 +55,7 @@ from typing import Any, ClassVar
 import numpy as np
 import pinocchio as pin
 
-from models.errors import TaskError
+from robot.tasks.parsing import TableParser
 
 __all__ = [
     "SIDES",
@@ -468,41 +468,8 @@ _TOP_KEYS = {
 }
 
 
-class _Parser:
+class _Parser(TableParser):
     """Validates a TOML table; every error names ``source`` and the offending key."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, msg: str) -> TaskError:
-        return TaskError(f"{self.source}: {msg}")
-
-    def table(self, data: Any, key: str, allowed: set[str], required: set[str]) -> dict:
-        if not isinstance(data, dict):
-            raise self.fail(f"{key or 'the task'} must be a table, got {type(data).__name__}")
-        prefix = f"{key}." if key else ""
-        for k in data:
-            if k not in allowed:
-                raise self.fail(
-                    f"unknown key {prefix}{k!r} (allowed in {key or 'the top level'}: "
-                    f"{', '.join(sorted(allowed))})"
-                )
-        for k in sorted(required):
-            if k not in data:
-                raise self.fail(f"missing key {prefix}{k}")
-        return data
-
-    def number(self, value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(f"{key} must be a number, got {value!r}")
-        v = float(value)
-        if not math.isfinite(v):
-            raise self.fail(f"{key} must be finite, got {value!r}")
-        if positive and v <= 0:
-            raise self.fail(f"{key} must be > 0, got {value!r}")
-        if nonneg and v < 0:
-            raise self.fail(f"{key} must be >= 0, got {value!r}")
-        return v
 
     def vector(self, value: Any, key: str, n: int, *, positive: bool = False) -> np.ndarray:
         if not isinstance(value, (list, tuple)) or len(value) != n:

@@ -39,13 +39,13 @@ that names the offending key.
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
-from models.errors import InfeasibleError, InvalidInputError, TaskError
+from models.errors import InfeasibleError, InvalidInputError
+from robot.tasks.parsing import TableParser
 
 __all__ = [
     "Rectangle",
@@ -405,49 +405,8 @@ _TOP_KEYS = {"name", "kind", "dt", "region", "goal", "obstacles", "demonstration
              "teacher", "rollout", "query", "held_out"}
 
 
-class _Parser:
+class _Parser(TableParser):
     """Validates a TOML table; every error names ``source`` and the offending key."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, msg: str) -> TaskError:
-        return TaskError(f"{self.source}: {msg}")
-
-    def table(self, data: Any, key: str, allowed: set[str], required: set[str]) -> dict:
-        if not isinstance(data, dict):
-            raise self.fail(f"{key} must be a table, got {type(data).__name__}")
-        prefix = f"{key}." if key else ""
-        for k in data:
-            if k not in allowed:
-                raise self.fail(
-                    f"unknown key {prefix}{k!r} (allowed in {key or 'the top level'}: "
-                    f"{', '.join(sorted(allowed))})"
-                )
-        for k in sorted(required):
-            if k not in data:
-                raise self.fail(f"missing key {prefix}{k}")
-        return data
-
-    def number(self, value: Any, key: str, *, positive: bool = False,
-               nonneg: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(f"{key} must be a number, got {value!r}")
-        v = float(value)
-        if not math.isfinite(v):
-            raise self.fail(f"{key} must be finite, got {value!r}")
-        if positive and v <= 0:
-            raise self.fail(f"{key} must be > 0, got {value!r}")
-        if nonneg and v < 0:
-            raise self.fail(f"{key} must be >= 0, got {value!r}")
-        return v
-
-    def integer(self, value: Any, key: str, *, minimum: int) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(f"{key} must be an integer, got {value!r}")
-        if value < minimum:
-            raise self.fail(f"{key} must be >= {minimum}, got {value!r}")
-        return int(value)
 
     def vec2(self, value: Any, key: str, *, positive: bool = False) -> _Vec2:
         if not isinstance(value, (list, tuple)) or len(value) != 2:
