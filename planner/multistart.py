@@ -95,7 +95,10 @@ class MultiStartSolver:
             raise InvalidInputError(f"hessian must be 'auto', 'exact' or 'limited-memory', got {hessian!r}")
         self.hessian = hessian
         opts = dict(IPOPT_QUIET)
-        opts.update({"ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol), "ipopt.hessian_approximation": hessian})
+        # bound_relax_factor 0: IPOPT's default relaxes every bound by 1e-8, which leaves
+        # optima on an active clearance constraint just outside it (then rejected).
+        opts.update({"ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol), "ipopt.hessian_approximation": hessian,
+                     "ipopt.bound_relax_factor": 0.0})
         opts.update(options or {})
         f = -target.function(x, p)
         self._solver = ca.nlpsol("query", "ipopt", {"x": x, "p": p, "f": f, "g": g}, opts)

@@ -152,7 +152,13 @@ def test_velocity_actuator_tracks_command(free_task):
 
 
 def grid_shortest_paths(task, margin, starts, h=0.01):
-    """Brute force: Dijkstra on a 16-connected grid of the free set (nearly an upper bound)."""
+    """Brute force: Dijkstra on a 16-connected grid of the free set (nearly an upper bound).
+
+    The free set is the planner's: outside every rectangle inflated by ``margin``
+    (a box, whose corners are square; the Euclidean ``clearance >= margin`` set has
+    rounded corners and admits paths up to ~(2 - π/2)·margin shorter per corner).
+    """
+    inflated = [o.inflated(margin) for o in task.obstacles]
     g = np.arange(task.region.low[0], task.region.high[0] + h / 2, h)
     n = len(g)
     G = np.stack(np.meshgrid(g, g, indexing="ij"), -1)
@@ -166,7 +172,9 @@ def grid_shortest_paths(task, margin, starts, h=0.01):
         pa, pb = G[a[:, 0], a[:, 1]], G[b[:, 0], b[:, 1]]
         free = np.ones(len(a), dtype=bool)
         for t in np.linspace(0.0, 1.0, 9):  # the edge is checked at 9 points
-            free &= task.clearance((1 - t) * pa + t * pb) >= margin
+            p = (1 - t) * pa + t * pb
+            for box in inflated:
+                free &= box.signed_distance(p) >= -1e-12
         rows.append(a[free, 0] * n + a[free, 1])
         cols.append(b[free, 0] * n + b[free, 1])
         weights.append(np.full(free.sum(), h * math.hypot(di, dj)))
