@@ -215,7 +215,7 @@ def _figures(task, learners: dict, summary: dict, out: Path) -> list[Path]:
             )
         )
         starts = learner.world.held_out_starts()[:6]
-        policies = {"after (PoE)": learner.poe}
+        policies = {"after (PoE)": (learner.poe, learner.demonstrations)}
         if learner.demonstrated_from:
             from models.bgmm import BGMMPolicy
             from models.poe import ProductOfExperts
@@ -224,11 +224,10 @@ def _figures(task, learners: dict, summary: dict, out: Path) -> list[Path]:
             before = BGMMPolicy(learner.policy.n_components, random_state=learner.seed).fit(
                 np.concatenate([dm.states for dm in initial]), np.concatenate([dm.actions for dm in initial])
             )
-            policies = {"before (PoE)": ProductOfExperts(before, learner.tracker)} | policies
+            policies = {"before (PoE)": (ProductOfExperts(before, learner.tracker), initial)} | policies
         paths.append(
             figures.rollout_figure(
-                learner.world, policies, starts, out / "rollouts.png",
-                demos=learner.demonstrations, queries=learner.demonstrated_from,
+                learner.world, policies, starts, out / "rollouts.png", queries=learner.demonstrated_from,
             )
         )
     elif task.kind == "panda":

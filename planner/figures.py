@@ -123,11 +123,16 @@ def entropy_curves(histories: dict[str, list[list[dict]]], path: str | Path) -> 
     return path
 
 
-def rollout_figure(world, policies: dict, starts, path: str | Path, demos=(), queries=()) -> Path:
-    """Fig. 5: rollouts from a few test starts for each named policy (e.g. before / after)."""
+def rollout_figure(world, policies: dict, starts, path: str | Path, queries=()) -> Path:
+    """Fig. 5: rollouts from a few test starts for each named policy (e.g. before / after).
+
+    Args:
+        policies: ``{name: (policy, demonstrations it was fitted on)}``; the panel
+            whose name starts with "after" also numbers the ``queries``.
+    """
     plt = _plt()
     fig, axes = plt.subplots(1, len(policies), figsize=(5 * len(policies), 4.6), squeeze=False)
-    for ax, (name, pol) in zip(axes[0], policies.items()):
+    for ax, (name, (pol, demos)) in zip(axes[0], policies.items()):
         _draw_task(ax, world.task, demos, queries if name.startswith("after") else ())
         ok = 0
         for s in starts:
