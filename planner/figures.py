@@ -21,6 +21,14 @@ def _plt():
     return plt
 
 
+def _save(fig, path) -> Path:
+    path = Path(path)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path
+
+
 def grid(low, high, n: int = 120) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A dense ``n × n`` grid over a 2-D box: ``(xx, yy, points (n², 2))``."""
     xs = np.linspace(low[0], high[0], n)
@@ -61,11 +69,7 @@ def uncertainty_maps(policy, task, demos, path: str | Path, n: int = 120) -> Pat
         fig.colorbar(im, ax=ax, fraction=0.046)
         _draw_task(ax, task, demos)
         ax.set_title(f"{part} uncertainty  H2(p(u|x))")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def target_map(target, q, task, path: str | Path, queries: Sequence = (), n: int = 120) -> Path:
@@ -87,11 +91,7 @@ def target_map(target, q, task, path: str | Path, queries: Sequence = (), n: int
         ax.add_patch(e)
     _draw_task(ax, task, queries=queries)
     ax.set_title("information density and q(x)")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def entropy_curves(histories: dict[str, list[list[dict]]], path: str | Path) -> Path:
@@ -116,11 +116,7 @@ def entropy_curves(histories: dict[str, list[list[dict]]], path: str | Path) -> 
         ax.set_xlabel("active-learning iteration")
         ax.grid(alpha=0.3)
     axes[0].legend()
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def rollout_figure(world, policies: dict, starts, path: str | Path, queries=()) -> Path:
@@ -141,8 +137,4 @@ def rollout_figure(world, policies: dict, starts, path: str | Path, queries=()) 
             ax.plot(r.states[:, 0], r.states[:, 1], lw=1.3, color="tab:green" if r.success else "tab:purple")
             ax.plot(*s, marker="o", ms=4, color="k")
         ax.set_title(f"{name}: {ok}/{len(starts)} reach the goal")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
