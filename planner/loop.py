@@ -148,8 +148,12 @@ class ActiveLearner:
         self.results.append(res)
         return res
 
-    def _demonstrate_next(self, res: QueryResult, notes: list) -> np.ndarray | None:
-        """Ask the teacher; on failure, offer the next-ranked query (or the next random start)."""
+    def _demonstrate_next(self, res: QueryResult, notes: list, keep: bool = True) -> np.ndarray | None:
+        """Ask the teacher; on failure, offer the next-ranked query (or the next random start).
+
+        Every query the teacher cannot serve is noted with the reason. With
+        ``keep=False`` the demonstration only validates the query (plan-only runs).
+        """
         if self.strategy == "active":
             options = [np.array(q.x) for q in res.queries] + [
                 np.array(c.x) for c in res.candidates if c not in res.queries
@@ -162,8 +166,9 @@ class ActiveLearner:
             except ActiveBGMMError as exc:
                 notes.append({"query": x.tolist(), "rejected": str(exc)})
                 continue
-            self.demonstrations.append(demo)
-            self.demonstrated_from.append(x)
+            if keep:
+                self.demonstrations.append(demo)
+                self.demonstrated_from.append(x)
             return x
         return None
 
@@ -182,8 +187,11 @@ class ActiveLearner:
                 query = x.tolist()
                 match = [q for q in res.candidates if np.allclose(q.x, x)]
                 log_target = match[0].log_target if match else float(self.planner.target.evaluate(x[None])[0])
-        elif self.strategy == "active":  # plan only: report the query the teacher would be asked for
-            query, log_target = list(res.queries[0].x), res.queries[0].log_target
+        elif self.strategy == "active":  # plan only: the first query the teacher can serve (validated)
+            x = self._demonstrate_next(res, notes, keep=False)
+            if x is not None:
+                query = x.tolist()
+                log_target = next(q.log_target for q in res.candidates if np.allclose(q.x, x))
         rec = RoundRecord(
             iteration=iteration,
             n_demos=n_fit,

@@ -119,3 +119,26 @@ def test_active_learning_experiment_reduced(tmp_path):
     history = json.loads((out / "history.json").read_text())
     assert len(history) == 2 * repeats * (iterations + 1)
     assert (out / "entropy.png").stat().st_size > 10_000
+
+
+def test_a_query_the_teacher_cannot_serve_is_noted_and_the_next_one_offered():
+    """The first query fails in the teacher (simulated by refusing it); the next-ranked one is used."""
+    from models.errors import DemonstrationError
+
+    class RefusingFirst(Point2DWorld):
+        refused = None
+
+        def demonstrate(self, start):
+            if self.refused is None and len(getattr(self, "_served", [])) >= 2:  # after the initial demos
+                self.refused = np.asarray(start).tolist()
+                raise DemonstrationError("teacher refused this start")
+            self._served = getattr(self, "_served", []) + [start]
+            return super().demonstrate(start)
+
+    world = RefusingFirst(load_task("reach2d"))
+    learner = ActiveLearner(world, strategy="active", seed=0)
+    rec = learner.run(1)[0]
+    assert rec.notes and rec.notes[0]["rejected"] == "teacher refused this start"
+    assert rec.notes[0]["query"] == world.refused
+    assert rec.query is not None and rec.query != world.refused
+    assert rec.query in [list(c.x) for c in learner.results[0].candidates]
