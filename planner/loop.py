@@ -179,19 +179,14 @@ class ActiveLearner:
         notes: list = []
         res = self.plan()
         rate = self.world.success_rate(self.poe)
-        query = None
-        log_target = None
+        x = None
         if demonstrate:
             x = self._demonstrate_next(res, notes)
-            if x is not None:
-                query = x.tolist()
-                match = [q for q in res.candidates if np.allclose(q.x, x)]
-                log_target = match[0].log_target if match else float(self.planner.target.evaluate(x[None])[0])
         elif self.strategy == "active":  # plan only: the first query the teacher can serve (validated)
             x = self._demonstrate_next(res, notes, keep=False)
-            if x is not None:
-                query = x.tolist()
-                log_target = next(q.log_target for q in res.candidates if np.allclose(q.x, x))
+        query = None if x is None else x.tolist()
+        # a random start is no candidate: evaluate the target there
+        log_target = None if x is None else float(self.planner.target.evaluate(x[None])[0])
         rec = RoundRecord(
             iteration=iteration,
             n_demos=n_fit,
