@@ -342,6 +342,61 @@ def _build_mixture_terms(layout: _Layout, eps: np.ndarray) -> ca.Function:
     )
 
 
+def _chain_rule_hessian(
+    terms: ca.Function, log_target: ca.Function, layout: _Layout, n_points: int, n_params: int
+) -> ca.Function:
+    """The exact Hessian of the fixed-draw KL through the chain rule, as IPOPT's ``hess_lag``.
+
+    With ``X(w)`` the draws, ``c(w)`` their coefficients and ``f`` the target,
+    the objective is ``KL(w) = E_q log q(w) - Σ_c c_c(w) f(X_c(w))``. Its
+    Hessian at ``w0`` equals that of the surrogate
+
+        S(w) = E_q log q(w) - Σ_c c_c(w) T_c(X_c(w)),
+        T_c(X) = f_c + g_cᵀ (X - X0_c) + ½ (X - X0_c)ᵀ H_c (X - X0_c)
+
+    with ``X0 = X(w0)`` and ``(f_c, g_c, H_c)`` the value, gradient and
+    Hessian of ``f`` at ``X0_c`` (``T_c - f = o(|X - X0_c|²)``, so the two
+    agree to second order in ``w``). The target's own Hessian is then taken
+    once per draw in its D coordinates, and only the cheap surrogate is
+    differentiated twice in the K(D + D(D+1)/2 + 1) mixture parameters —
+    instead of the whole mapped target in every one of them (measured in
+    ``bench/bench_qfit.py``).
+
+    Signature as CasADi's ``hess_lag``: ``(w, p, lam_f, lam_g[0]) -> triu(∇²_w (lam_f · KL))``.
+    """
+    d = layout.dim
+    x = ca.SX.sym("x", d)
+    p = ca.SX.sym("p", n_params)
+    fx = log_target(x, p) if log_target.n_in() == 2 else log_target(x)
+    hess_x, grad_x = ca.hessian(fx, x)
+    fgh = ca.Function("qfit_target_fgh", [x, p], [fx, grad_x, ca.reshape(hess_x, d * d, 1)]).map(n_points)
+
+    w = ca.SX.sym("w", layout.n_w)
+    x0 = ca.SX.sym("x0", d, n_points)
+    f0 = ca.SX.sym("f0", 1, n_points)
+    g0 = ca.SX.sym("g0", d, n_points)
+    h0 = ca.SX.sym("h0", d * d, n_points)
+    points, coef, elogq = terms(w)
+    surrogate = elogq
+    for c in range(n_points):
+        dx = points[:, c] - x0[:, c]
+        hc = ca.reshape(h0[:, c], d, d)
+        taylor = f0[0, c] + ca.dot(g0[:, c], dx) + 0.5 * ca.dot(dx, ca.mtimes(hc, dx))
+        surrogate = surrogate - coef[0, c] * taylor
+    hess_s = ca.Function(
+        "qfit_surrogate_hess", [w, x0, f0, g0, h0], [ca.triu(ca.hessian(surrogate, w)[0])]
+    )
+
+    wm = ca.MX.sym("w", layout.n_w)
+    pm = ca.MX.sym("p", n_params)
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", 0)
+    xm = terms(wm)[0]
+    fm, gm, hm = fgh(xm, pm)
+    out = lam_f * hess_s(wm, xm, fm, gm, hm)
+    return ca.Function("qfit_hess_lag", [wm, pm, lam_f, lam_g], [out], ["x", "p", "lam_f", "lam_g"], ["hess"])
+
+
 def _validate_target(log_target: Any, dim: int, n_params: int | None) -> int:
     if not isinstance(log_target, ca.Function):
         raise InvalidInputError(
@@ -451,6 +506,8 @@ class ReverseKLFit:
         self.n_params = _validate_target(log_target, self.dim, n_params)
         self.min_std = float(min_std)
         self.free_weights = bool(free_weights)
+        self._auto_hessian = hessian == "auto"
+        self._max_iter_given = max_iter is not None
         if hessian == "auto":
             hessian = "exact" if self.dim <= AUTO_EXACT_MAX_DIM else "limited-memory"
         self.hessian = hessian
@@ -497,7 +554,22 @@ class ReverseKLFit:
             "ipopt.hessian_approximation": self.hessian,
             "ipopt.max_iter": self.max_iter,
         }
-        if self.hessian == "limited-memory":
+        self.chain_rule_hessian = False
+        if self.hessian == "exact":
+            try:
+                opts["hess_lag"] = _chain_rule_hessian(terms, log_target, layout, k * n, self.n_params)
+                self.chain_rule_hessian = True
+            except RuntimeError as exc:  # no second derivatives, e.g. a Callback inside
+                if not self._auto_hessian:
+                    raise InvalidInputError(
+                        "hessian='exact' needs the second derivatives of log_target, which CasADi "
+                        f"cannot form ({str(exc).splitlines()[0]}); use hessian='limited-memory'"
+                    ) from exc
+                self.hessian = opts["ipopt.hessian_approximation"] = "limited-memory"
+                self.max_iter = opts["ipopt.max_iter"] = (
+                    self.max_iter if self._max_iter_given else DEFAULT_MAX_ITER["limited-memory"]
+                )
+        if self.hessian == "limited-memory":  # (also after the fallback above)
             # Measured: the default ("scalar1") initial L-BFGS matrix makes the
             # line search backtrack 3-5 times per iteration; "scalar2" ~1.1.
             opts["ipopt.limited_memory_initialization"] = "scalar2"

@@ -302,3 +302,40 @@ def test_invalid_number_raises_solver_error():
     init = GaussianMixture([1.0], [[-1.0, 0.0]], [0.1 * np.eye(2)])
     with pytest.raises(SolverError, match="Invalid_Number_Detected"):
         fitter.fit(None, init=init)
+
+
+def test_chain_rule_hessian_equals_the_direct_hessian_of_the_kl():
+    """IPOPT's ``hess_lag`` (Taylor surrogate, math in ``_chain_rule_hessian``) vs CasADi's own Hessian."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 2)
+    # A non-quadratic target with parameters, so every second-order term of the chain rule matters.
+    f = ca.Function("wavy", [x, p], [-ca.sumsqr(x - p) + ca.sin(3 * x[0]) * ca.cos(2 * x[1]) + 0.3 * x[0] ** 3])
+    fitter = ReverseKLFit(f, 2, n_components=3, n_draws=6, seed=2, bounds=BOX)
+    assert fitter.chain_rule_hessian
+    hess_lag = fitter._solver.get_function("nlp_hess_l")
+    ws = ca.SX.sym("w", fitter._layout.n_w)
+    ps = ca.SX.sym("p", 2)
+    direct = ca.Function("direct", [ws, ps], [ca.hessian(fitter._kl_fn(ws, ps), ws)[0]])
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        w = rng.normal(scale=0.5, size=fitter._layout.n_w)
+        pv = rng.normal(size=2)
+        lam_f = rng.uniform(0.5, 2.0)
+        ours = np.triu(np.asarray(ca.densify(hess_lag(w, pv, lam_f, np.zeros(0)))))
+        ref = lam_f * np.triu(np.asarray(direct(w, pv)))
+        assert np.allclose(ours, ref, rtol=1e-10, atol=1e-10 * np.max(np.abs(ref)))
+
+
+def test_target_with_a_callback_keeps_casadis_own_derivatives():
+    """A target without second derivatives (a Callback) gets L-BFGS under "auto", a clear error under "exact"."""
+    from planner.constraints.numeric import NumericCallback
+
+    cb = NumericCallback("bowl", 2, 1, fun=lambda z: [-float(np.sum(z**2))], jac=lambda z: -2 * np.asarray(z)[None])
+    x = ca.MX.sym("x", 2)
+    f = ca.Function("bowl_target", [x], [cb(x)])
+    # "auto" would pick the exact Hessian in 2-D; with no second derivatives it falls back.
+    fitter = ReverseKLFit(f, 2, n_components=1, n_draws=4, seed=0, bounds=BOX, max_iter=50)
+    assert not fitter.chain_rule_hessian and fitter.hessian == "limited-memory"
+    res = fitter.fit(None)
+    assert res.kl < res.kl_history[0]
+    with pytest.raises(InvalidInputError, match="limited-memory"):
+        ReverseKLFit(f, 2, n_components=1, n_draws=4, seed=0, bounds=BOX, hessian="exact")
