@@ -397,6 +397,23 @@ def _chain_rule_hessian(
     return ca.Function("qfit_hess_lag", [wm, pm, lam_f, lam_g], [out], ["x", "p", "lam_f", "lam_g"], ["hess"])
 
 
+def _validate_batch(batch: Any, dim: int, n_points: int, n_params: int) -> ca.Function | None:
+    if batch is None:
+        return None
+    if not isinstance(batch, ca.Function) or batch.n_in() != 2 or batch.n_out() != 1:
+        raise InvalidInputError("batch_log_target must be a casadi.Function F(X, p) -> (1, K·N)")
+    if batch.size_in(0) != (dim, n_points) or batch.size_out(0) != (1, n_points):
+        raise InvalidInputError(
+            f"batch_log_target must map a ({dim}, {n_points}) matrix to a (1, {n_points}) row, got "
+            f"{batch.size_in(0)} -> {batch.size_out(0)}"
+        )
+    if batch.numel_in(1) != n_params:
+        raise InvalidInputError(
+            f"batch_log_target's parameter input has {batch.numel_in(1)} entries, log_target's {n_params}"
+        )
+    return batch
+
+
 def _validate_target(log_target: Any, dim: int, n_params: int | None) -> int:
     if not isinstance(log_target, ca.Function):
         raise InvalidInputError(
@@ -457,6 +474,12 @@ class ReverseKLFit:
             ``dim <= AUTO_EXACT_MAX_DIM``).
         free_weights: Run the second (free-weights) phase.
         tol: IPOPT tolerance.
+        batch_log_target: Optional ``F(X (dim, K·N), p) -> (1, K·N)``, the same
+            target at every column (e.g. :meth:`planner.target.Target.batch_function`).
+            When given, the objective and its gradient evaluate it — one
+            vectorised MX graph instead of K·N copies of the point function
+            (the exact Hessian still comes from ``log_target``, see
+            :func:`_chain_rule_hessian`).
 
     Attributes:
         hessian: The resolved Hessian mode (``"auto"`` replaced).
@@ -481,6 +504,7 @@ class ReverseKLFit:
         hessian: str = "auto",
         free_weights: bool = True,
         tol: float = 1e-6,
+        batch_log_target: ca.Function | None = None,
     ) -> None:
         t0 = time.perf_counter()
         if not isinstance(dim, (int, np.integer)) or dim < 1:
@@ -504,6 +528,7 @@ class ReverseKLFit:
         self.n_draws = int(n_draws)
         self.seed = int(seed)
         self.n_params = _validate_target(log_target, self.dim, n_params)
+        self._batch = _validate_batch(batch_log_target, self.dim, self.n_components * self.n_draws, self.n_params)
         self.min_std = float(min_std)
         self.free_weights = bool(free_weights)
         self._auto_hessian = hessian == "auto"
@@ -531,15 +556,20 @@ class ReverseKLFit:
         w = ca.MX.sym("w", layout.n_w)
         p = ca.MX.sym("p", self.n_params)
         x_all, coef, elogq = terms(w)
-        fmap = log_target.map(k * n)
-        f_vals = fmap(x_all, p) if log_target.n_in() == 2 else fmap(x_all)
+        if self._batch is not None:
+            f_vals = self._batch(x_all, p)
+        else:
+            fmap = log_target.map(k * n)
+            f_vals = fmap(x_all, p) if log_target.n_in() == 2 else fmap(x_all)
         kl = elogq - ca.dot(coef, f_vals)
         kl_fn = ca.Function("qfit_kl", [w, p], [kl], ["w", "p"], ["kl"])
-        try:
-            kl_fn = kl_fn.expand()
-            expand = True
-        except RuntimeError:
-            expand = False  # e.g. a Callback inside: keep the MX graph.
+        expand = False
+        if self._batch is None:
+            try:
+                kl_fn = kl_fn.expand()
+                expand = True
+            except RuntimeError:
+                pass  # e.g. a Callback inside: keep the MX graph.
         self.expanded = expand
         self._kl_fn = kl_fn
 

@@ -172,6 +172,7 @@ class QueryPlanner:
             n_draws=n_draws,
             seed=seed,
             n_params=self.target.n_params,
+            batch_log_target=self.target.batch_function(n_components * n_draws),
             **(qfit_options or {}),
         )
         self.n_components = int(n_components)

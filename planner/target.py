@@ -50,6 +50,23 @@ class Target:
         self.breakdown_function = ca.Function("log_target_terms", [x, p], [ca.vertcat(*parts)])
         self._grad = ca.Function("log_target_grad", [x, p], [ca.gradient(self.expr, x)])
 
+    def batch_function(self, n_points: int) -> ca.Function:
+        """``F(X (D, n_points), p) -> (1, n_points)``: the target at every column (MX, vectorised).
+
+        Each term's :meth:`~planner.terms.base.Term.batch_expression` (the same
+        formula as :attr:`function`, evaluated a batch at a time), summed.
+        """
+        X = ca.MX.sym("X", self.dim, int(n_points))
+        p = ca.MX.sym("p", self.n_params)
+        rows = [t.batch_expression(X, p[self._offsets[i] : self._offsets[i + 1]]) for i, t in enumerate(self.terms)]
+        for t, r in zip(self.terms, rows):
+            if r.shape != (1, int(n_points)):
+                raise InvalidInputError(f"term {t.name!r}: batch_expression must return (1, {n_points}), got {r.shape}")
+        total = rows[0]
+        for r in rows[1:]:
+            total = total + r
+        return ca.Function("log_target_batch", [X, p], [total], ["X", "p"], ["log_target"])
+
     @property
     def n_params(self) -> int:
         return int(self._offsets[-1])

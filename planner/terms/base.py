@@ -19,7 +19,8 @@ class Term(ABC):
     after every refit: only :meth:`parameters` changes.
 
     Subclasses implement :meth:`expression`; those with parameters also
-    override :attr:`n_params` and :meth:`parameters`.
+    override :attr:`n_params` and :meth:`parameters`. A costly term may also
+    override :meth:`batch_expression` with a vectorised form of the same formula.
     """
 
     #: short name used in breakdowns and JSON.
@@ -37,3 +38,13 @@ class Term(ABC):
     @abstractmethod
     def expression(self, x: ca.SX, p: ca.SX) -> ca.SX:
         """The term as a scalar CasADi expression of ``x (Dx,)`` and ``p (n_params,)``."""
+
+    def batch_expression(self, X: ca.MX, p: ca.MX) -> ca.MX:
+        """The term at every column of ``X (Dx, N)``, a ``(1, N)`` row.
+
+        Default: :meth:`expression` as an SX function mapped over the columns.
+        """
+        x = ca.SX.sym("x", X.shape[0])
+        ps = ca.SX.sym("p", self.n_params)
+        fn = ca.Function(f"{self.name}_point", [x, ps], [self.expression(x, ps)])
+        return fn.map(X.shape[1])(X, p)

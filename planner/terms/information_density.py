@@ -62,16 +62,25 @@ class InformationDensity(Term):
         self.dx = int(policy.n_states_ if fitted else n_states)
         self.du = int(policy.n_actions_ if fitted else n_actions)
         dx, du, k = self.dx, self.du, self.n_max
-        self._comp_size = 2 + dx + dx * dx + du + du * dx
-        self._pair_size = 1 + du + du * du
-        self._n_pairs = k * (k + 1) // 2
+        self._pair_a, self._pair_b = (np.asarray(v, dtype=int) for v in np.triu_indices(k))
+        n_pairs = self._pair_a.size
+        # Blocks of p, in order: gate constants (K), dofs ν' (K), b = L⁻¹ m^i (K·Dx),
+        # L⁻¹ stacked (K·Dx × Dx), pair log|S_s,a| (P), λ (P·Du), r (P·Du), A stacked (P·Du × Dx).
+        sizes = [k, k, k * dx, k * dx * dx, n_pairs, n_pairs * du, n_pairs * du, n_pairs * du * dx]
+        self._blocks = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
 
     @property
     def n_params(self) -> int:
-        return self.n_max * self._comp_size + self._n_pairs * self._pair_size
+        return int(self._blocks[-1])
 
     def parameters(self) -> np.ndarray:
-        """Pack the policy's conditioner: per component, then per pair (column-major matrices)."""
+        """Pack the policy's conditioner into the blocks of :meth:`expression` (matrices column-major).
+
+        Per pair ``(a, b)`` (``a <= b`` over the padded index set) the projected
+        difference of the conditional means is affine in ``x``:
+        ``Vᵀ(μ_a(x) - μ_b(x)) = A_ab x + r_ab`` with ``μ_k(x) = c_k + G_k x``,
+        ``c_k = m^o_k - G_k m^i_k``, ``A_ab = Vᵀ(G_a - G_b)``, ``r_ab = Vᵀ(c_a - c_b)``.
+        """
         cond = self.policy.conditioner_
         dx, du, kmax = self.dx, self.du, self.n_max
         k = cond.m_in.shape[0]
@@ -82,79 +91,100 @@ class InformationDensity(Term):
         if k > kmax:
             raise InvalidInputError(f"the policy has {k} components, more than the {kmax} this term was built for")
         nu = cond.joint_dofs
-        gate_const = (
+        gate = np.full(kmax, PADDED_LOG_WEIGHT)
+        gate[:k] = (
             cond.log_weights
             + gammaln(0.5 * (nu + dx))
             - gammaln(0.5 * nu)
             - 0.5 * dx * np.log(nu * np.pi)
             - 0.5 * cond.logdet_in
         )
-        comps = np.zeros((kmax, self._comp_size))
-        comps[:, 0] = PADDED_LOG_WEIGHT
-        comps[:, 1] = 3.0
-        eye_x = np.eye(dx).ravel(order="F")
-        comps[:, 2 + dx : 2 + dx + dx * dx] = eye_x
-        for c in range(k):
-            comps[c] = np.concatenate(
-                [
-                    [gate_const[c], nu[c]],
-                    cond.m_in[c],
-                    cond.chol_in_inv[c].ravel(order="F"),
-                    cond.m_out[c],
-                    cond.gain[c].ravel(order="F"),
-                ]
-            )
-        # Pairs over the padded index set, in np.triu_indices(kmax) order.
-        pairs = np.zeros((self._n_pairs, self._pair_size))
-        pairs[:, 1 : 1 + du] = 1.0
-        pairs[:, 1 + du :] = np.eye(du).ravel(order="F")
-        lookup = {(int(a), int(b)): p for p, (a, b) in enumerate(zip(cond.pairs.i, cond.pairs.j))}
-        for p, (a, b) in enumerate(zip(*np.triu_indices(kmax))):
-            if a < k and b < k:
-                q = lookup[(int(a), int(b))]
-                pairs[p] = np.concatenate(
-                    [[cond.pairs.logdet_i[q]], cond.pairs.eigvals[q], cond.pairs.eigvecs[q].ravel(order="F")]
-                )
-        return np.concatenate([comps.ravel(), pairs.ravel()])
+        dofs = np.full(kmax, 3.0)
+        dofs[:k] = nu
+        linv = np.tile(np.eye(dx), (kmax, 1, 1))
+        linv[:k] = cond.chol_in_inv
+        b = np.zeros((kmax, dx))
+        b[:k] = np.einsum("kij,kj->ki", cond.chol_in_inv, cond.m_in)
+        gain = np.zeros((kmax, du, dx))
+        gain[:k] = cond.gain
+        offset = np.zeros((kmax, du))
+        offset[:k] = cond.m_out - np.einsum("kij,kj->ki", cond.gain, cond.m_in)
+
+        n_pairs = self._pair_a.size
+        logdet = np.zeros(n_pairs)
+        lam = np.ones((n_pairs, du))
+        vecs = np.tile(np.eye(du), (n_pairs, 1, 1))
+        lookup = {(int(a), int(c)): q for q, (a, c) in enumerate(zip(cond.pairs.i, cond.pairs.j))}
+        for q, (a, c) in enumerate(zip(self._pair_a, self._pair_b)):
+            if a < k and c < k:
+                src = lookup[(int(a), int(c))]
+                logdet[q], lam[q], vecs[q] = cond.pairs.logdet_i[src], cond.pairs.eigvals[src], cond.pairs.eigvecs[src]
+        vt = np.transpose(vecs, (0, 2, 1))
+        a_mat = vt @ (gain[self._pair_a] - gain[self._pair_b])
+        r_vec = np.einsum("pij,pj->pi", vt, offset[self._pair_a] - offset[self._pair_b])
+        # Stacked matrices (rows: component or pair major), flattened column-major.
+        blocks = [gate, dofs, b.ravel(), linv.reshape(kmax * dx, dx).ravel(order="F"),
+                  logdet, lam.ravel(), r_vec.ravel(), a_mat.reshape(n_pairs * du, dx).ravel(order="F")]
+        return np.concatenate(blocks)
 
     def expression(self, x, p):
+        return self.batch_expression(x, p)
+
+    def batch_expression(self, X, p):
+        """``H2`` at every column of ``X (Dx, N)``: a ``(1, N)`` row (SX or MX).
+
+        The same code builds the scalar SX expression of one point (``N = 1``)
+        and the vectorised MX expression of a batch, in which every operation
+        acts on a whole ``(rows, N)`` matrix — a few hundred MX nodes for any N.
+        """
         dx, du, kmax = self.dx, self.du, self.n_max
-        cs, ps = self._comp_size, self._pair_size
-        gates, means, scales = [], [], []
-        for c in range(kmax):
-            q = p[c * cs : (c + 1) * cs]
-            gate_const, nu = q[0], q[1]
-            m_in = q[2 : 2 + dx]
-            linv = ca.reshape(q[2 + dx : 2 + dx + dx * dx], dx, dx)
-            o = 2 + dx + dx * dx
-            m_out = q[o : o + du]
-            gain = ca.reshape(q[o + du : o + du + du * dx], du, dx)
-            d = x - m_in
-            y = ca.mtimes(linv, d)
-            delta2 = ca.dot(y, y)
-            gates.append(gate_const - 0.5 * (nu + dx) * ca.log1p(delta2 / nu))
-            means.append(m_out + ca.mtimes(gain, d))
-            nu_c = nu + dx
-            if self.part == "epistemic":
-                f = delta2 / nu_c + EPISTEMIC_JITTER
-            elif self.part == "aleatoric":
-                f = nu / nu_c
-            else:
-                f = (nu + delta2) / nu_c
-            scales.append(nu_c / (nu_c - 2.0) * f)
-        gates = ca.vertcat(*gates)
-        log_w = gates - ca.logsumexp(gates)
-        base = kmax * cs
-        terms = []
-        for pidx, (a, b) in enumerate(zip(*np.triu_indices(kmax))):
-            q = p[base + pidx * ps : base + (pidx + 1) * ps]
-            logdet_i, lam = q[0], q[1 : 1 + du]
-            vecs = ca.reshape(q[1 + du :], du, du)
-            proj = ca.mtimes(vecs.T, means[a] - means[b])
-            denom = scales[a] + scales[b] * lam
-            maha = ca.sum1(proj * proj / denom)
-            logdet = logdet_i + ca.sum1(ca.log(denom))
-            lognorm = -0.5 * (du * np.log(2 * np.pi) + logdet + maha)
-            mult = 0.0 if a == b else np.log(2.0)
-            terms.append(log_w[a] + log_w[b] + mult + lognorm)
-        return -self.weight * ca.logsumexp(ca.vertcat(*terms))
+        n = X.shape[1]
+        ia, ib = self._pair_a, self._pair_b
+        n_pairs = ia.size
+        o = self._blocks
+        gate_const, nu = p[o[0] : o[1]], p[o[1] : o[2]]
+        b = p[o[2] : o[3]]
+        linv = ca.reshape(p[o[3] : o[4]], kmax * dx, dx)
+        logdet_i, lam, r = p[o[4] : o[5]], p[o[5] : o[6]], p[o[6] : o[7]]
+        a_mat = ca.reshape(p[o[7] : o[8]], n_pairs * du, dx)
+
+        def rows(v):  # a column repeated over the N points
+            return v if n == 1 else ca.repmat(v, 1, n)
+
+        def block_sums(m, size, count):  # (count·size, N) -> (count, N): sums of consecutive rows
+            return ca.reshape(ca.sum1(ca.reshape(m, size, count * n)), count, n)
+
+        y = ca.mtimes(linv, X) - rows(b)
+        delta2 = block_sums(y * y, dx, kmax)
+        nu_n = rows(nu)
+        gates = rows(gate_const) - 0.5 * (nu_n + dx) * ca.log1p(delta2 / nu_n)
+        nu_c = nu_n + dx
+        if self.part == "epistemic":
+            f = delta2 / nu_c + EPISTEMIC_JITTER
+        elif self.part == "aleatoric":
+            f = nu_n / nu_c
+        else:
+            f = (nu_n + delta2) / nu_c
+        scales = nu_c / (nu_c - 2.0) * f
+        log_w = gates - ca.repmat(_column_logsumexp(gates, range(kmax)), kmax, 1)
+
+        proj = ca.mtimes(a_mat, X) + rows(r)
+        ia_rep, ib_rep = np.repeat(ia, du).tolist(), np.repeat(ib, du).tolist()
+        denom = scales[ia_rep, :] + scales[ib_rep, :] * rows(lam)
+        maha = block_sums(proj * proj / denom, du, n_pairs)
+        logdet = rows(logdet_i) + block_sums(ca.log(denom), du, n_pairs)
+        lognorm = -0.5 * (du * np.log(2 * np.pi) + logdet + maha)
+        mult = rows(ca.DM(np.where(ia == ib, 0.0, np.log(2.0))))
+        terms = log_w[ia.tolist(), :] + log_w[ib.tolist(), :] + mult + lognorm
+        # Shift by the largest diagonal pair: ∫p_a p_b <= (∫p_a² ∫p_b²)^½ bounds every term by it + log 2.
+        diagonal = [int(q) for q in np.flatnonzero(ia == ib)]
+        return -self.weight * _column_logsumexp(terms, diagonal)
+
+
+def _column_logsumexp(m, shift_rows):
+    """``log Σ_rows exp(m)`` per column, shifted by the column-wise max over ``shift_rows`` (exact)."""
+    shift_rows = list(shift_rows)
+    top = m[shift_rows[0], :]
+    for i in shift_rows[1:]:
+        top = ca.fmax(top, m[i, :])
+    return top + ca.log(ca.sum1(ca.exp(m - ca.repmat(top, m.shape[0], 1))))
