@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from dataclasses import dataclass
 from typing import Sequence
@@ -134,30 +135,59 @@ class MultiStartSolver:
             slack.append(np.min(self.ubg - gv))
         return float(np.min(slack))
 
-    def solve(self, starts, p: np.ndarray | None = None) -> list[LocalSolution]:
-        """One IPOPT run per start ``(S, D)``; starts are clipped into the box."""
+    def solve(self, starts, p: np.ndarray | None = None, n_jobs: int = 1) -> list[LocalSolution]:
+        """One IPOPT run per start ``(S, D)``; starts are clipped into the box.
+
+        Args:
+            starts: the starting points.
+            p: the target's parameters (default: its current ones).
+            n_jobs: worker processes. CasADi Callbacks (the Panda's collision
+                distances) are not thread-safe, so parallel runs use forked
+                processes, each with its own copy of the solver and of the
+                worlds behind its callbacks; the runs and their results are
+                the same as sequential ones, in the same order. Falls back to
+                one process where ``fork`` is unavailable.
+        """
         starts = np.atleast_2d(as_finite_array(starts, "starts"))
         if starts.shape[1] != self.target.dim:
             raise InvalidInputError(f"starts must have {self.target.dim} columns, got shape {starts.shape}")
+        if not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
+            raise InvalidInputError(f"n_jobs must be an integer >= 1, got {n_jobs!r}")
         p = self.target.parameters() if p is None else np.asarray(p, dtype=float)
-        out = []
-        for s in starts:
-            x0 = np.clip(s, self.low, self.high)
-            t0 = time.perf_counter()
-            sol = self._solver(x0=x0, p=p, lbx=self.low, ubx=self.high, lbg=self.lbg, ubg=self.ubg)
-            stats = self._solver.stats()
-            x = np.asarray(sol["x"]).ravel()
-            status = str(stats.get("return_status", "unknown"))
-            out.append(
-                LocalSolution(
-                    x=x,
-                    start=x0,
-                    log_target=float(-sol["f"]),
-                    status=status,
-                    iterations=int(stats.get("iter_count", -1)),
-                    converged=status in SUCCESS_STATUSES,
-                    margin=self.constraint_margin(x),
-                    seconds=time.perf_counter() - t0,
-                )
-            )
-        return out
+        x0s = [np.clip(s, self.low, self.high) for s in starts]
+        n_jobs = min(int(n_jobs), len(x0s))
+        if n_jobs > 1 and "fork" in multiprocessing.get_all_start_methods():
+            global _FORKED_SOLVER
+            _FORKED_SOLVER = self
+            try:
+                with multiprocessing.get_context("fork").Pool(n_jobs) as pool:
+                    return pool.starmap(_solve_in_worker, [(x0, p) for x0 in x0s], chunksize=1)
+            finally:
+                _FORKED_SOLVER = None
+        return [self._solve_one(x0, p) for x0 in x0s]
+
+    def _solve_one(self, x0: np.ndarray, p: np.ndarray) -> LocalSolution:
+        t0 = time.perf_counter()
+        sol = self._solver(x0=x0, p=p, lbx=self.low, ubx=self.high, lbg=self.lbg, ubg=self.ubg)
+        stats = self._solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        status = str(stats.get("return_status", "unknown"))
+        return LocalSolution(
+            x=x,
+            start=x0,
+            log_target=float(-sol["f"]),
+            status=status,
+            iterations=int(stats.get("iter_count", -1)),
+            converged=status in SUCCESS_STATUSES,
+            margin=self.constraint_margin(x),
+            seconds=time.perf_counter() - t0,
+        )
+
+
+#: The solver a forked worker runs (set in the parent just before the fork).
+_FORKED_SOLVER: MultiStartSolver | None = None
+
+
+def _solve_in_worker(x0: np.ndarray, p: np.ndarray) -> LocalSolution:
+    assert _FORKED_SOLVER is not None
+    return _FORKED_SOLVER._solve_one(x0, p)

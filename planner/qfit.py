@@ -19,7 +19,8 @@ The draws are standard normal, then centred and whitened per component
 directions the draws under-sample; standardised, a Gaussian target is
 recovered exactly.
 
-The estimate is deterministic and smooth in (μ, L, logits), so IPOPT solves it.
+The estimate is deterministic and smooth in (μ, L, logits), so IPOPT (or
+L-BFGS-B) solves it.
 The NLP is built once per :class:`ReverseKLFit` with ``p`` as an NLP parameter
 and reused by every :meth:`ReverseKLFit.fit` (warm start: pass the previous
 ``q`` as ``init``). Each fit has two phases on the same solver: (1) weights
@@ -34,38 +35,42 @@ also kept ``≤ log(max(high - low))`` (a safeguard against diffusing away).
 Logits stay within 30 of the largest one (which is pinned: softmax is
 shift-invariant).
 
-Solver status policy: a solve ending with one of :data:`ACCEPTABLE_STATUSES`
-(``Solve_Succeeded``, ``Solved_To_Acceptable_Level``,
-``Maximum_Iterations_Exceeded``, ``Search_Direction_Becomes_Too_Small``) is
-accepted; the phase keeps the better of its start and end point (so
-``kl_history`` never increases) and the status is recorded in
-:attr:`QFitResult.status`. Any other status (``Invalid_Number_Detected``,
-restoration failure, ...) or a non-finite objective raises
-:class:`~models.errors.SolverError` naming it.
+Two optimisers, by ``hessian``:
 
-Hessian choice, measured with ``bench/bench_qfit.py`` (synthetic
-information-density targets of math.md §6, N = 16, CPU seconds on a shared
-machine, see the bench for the exact numbers):
+* ``"exact"``: IPOPT with the exact Hessian, formed by the chain rule
+  (:func:`_chain_rule_hessian`: the target's D×D Hessian per draw, then a
+  cheap quadratic surrogate differentiated in the mixture parameters).
+  A solve ending with one of :data:`ACCEPTABLE_STATUSES`
+  (``Solve_Succeeded``, ``Solved_To_Acceptable_Level``,
+  ``Maximum_Iterations_Exceeded``, ``Search_Direction_Becomes_Too_Small``)
+  is accepted; any other status (``Invalid_Number_Detected``, restoration
+  failure, ...) raises :class:`~models.errors.SolverError` naming it.
+* ``"limited-memory"``: scipy's L-BFGS-B on the objective and its gradient
+  (one CasADi call for both). Every termination is accepted (converged,
+  iteration limit, a line search that cannot progress); a non-finite
+  objective or gradient raises :class:`~models.errors.SolverError`.
 
-* dim 2, K = 6, target 367 SX instructions (4 policy components): exact
-  Hessian: construction ≈ 2 s; cold fit 0.4–0.7 s (45–86 iterations
-  depending on the seed, ≈ 8 ms each, the Hessian of the dense 36-variable
-  problem being most of it); warm-started fit ≈ 0.2 s (≈ 25 iterations).
-  Limited-memory: 300–400 iterations, ≈ 0.8 s, and a worse KL.
-* dims 3 and 4 (K = 6, 6–8 policy components): exact still wins (cold
-  1.3 s / 3.3 s converged, warm 0.6 s / 1.3 s, vs. limited-memory not
-  converged in 400 iterations); its construction grows (5 s, 13 s).
-* dim 7: exact for K = 4 and 5 policy components (1099 instructions) builds
-  in 12 s, cold 4.6 s / warm 1.3 s; for the target case K = 10 and
-  20 policy components (7139 instructions) it is out of reach.
-  Limited-memory there: construction 13–19 s, ≈ 43 ms per iteration, so
-  15 + 15 iterations take ≈ 1.3 s and 30 + 30 ≈ 2.5 s; they reach KL
-  -3.75 / -3.83 against -3.92 after 200 + 200 (16 s). Hence the budget
-  :data:`DEFAULT_MAX_ITER` and warm starts (the optimisation continues
-  across active-learning iterations).
+Either way a phase keeps the better of its start and end point (so
+``kl_history`` never increases), the status is recorded in
+:attr:`QFitResult.status`, and a non-finite objective at the solution raises.
+
+Measured on the query targets (``bench/bench_query.py``; CPU seconds on a
+shared 2-core machine):
+
+* 2-D task (K = 6, N = 8, 8 policy components): exact, 81 iterations,
+  0.51 s cold (CasADi's own Hessian of the expanded NLP: 1.15 s for the same
+  iterates, its construction 3.1 s against 0.5 s). L-BFGS-B reaches a worse
+  local optimum (KL 1.83 against 1.60 in 0.28 s).
+* Panda (D = 7, K = 10, N = 8, 20 policy components, a 50k-instruction
+  target): with the vectorised ``batch_log_target`` on 2 threads one
+  objective-and-gradient call takes ≈ 7 ms; 30 + 30 L-BFGS-B iterations
+  take 0.8 s and reach KL -18.7 (IPOPT's limited-memory mode: -15.7 in
+  2.9 s; 100 + 100 L-BFGS-B iterations: -20.3). The exact Hessian would cost
+  ≈ 4 ms per draw. Hence the budget :data:`DEFAULT_MAX_ITER` and warm
+  starts (the optimisation continues across active-learning iterations).
 
 ``hessian="auto"`` uses the exact Hessian up to :data:`AUTO_EXACT_MAX_DIM`
-dimensions and limited-memory (L-BFGS) above.
+dimensions (and when the target has second derivatives) and L-BFGS-B above.
 """
 
 from __future__ import annotations
@@ -77,6 +82,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from scipy.optimize import Bounds, minimize
 
 from models.entropy import renyi2
 from models.errors import InvalidInputError, SolverError
@@ -100,9 +106,9 @@ ACCEPTABLE_STATUSES: frozenset[str] = frozenset(
     }
 )
 
-#: IPOPT iterations per phase when ``max_iter=None``. Exact-Hessian solves
-#: converge well within the limit; limited-memory ones are budgeted (about
-#: 40-60 ms per iteration for the 7-D benchmark target, see the module docstring).
+#: Iterations per phase when ``max_iter=None``. Exact-Hessian (IPOPT) solves
+#: converge well within the limit; L-BFGS-B ones are budgeted (about 13 ms
+#: per iteration for the 7-D Panda target, see the module docstring).
 DEFAULT_MAX_ITER: dict[str, int] = {"exact": 200, "limited-memory": 30}
 
 #: ``hessian="auto"`` uses the exact Hessian for ``dim <= AUTO_EXACT_MAX_DIM``.
@@ -531,6 +537,7 @@ class ReverseKLFit:
         self._batch = _validate_batch(batch_log_target, self.dim, self.n_components * self.n_draws, self.n_params)
         self.min_std = float(min_std)
         self.free_weights = bool(free_weights)
+        self.tol = float(tol)
         self._auto_hessian = hessian == "auto"
         self._max_iter_given = max_iter is not None
         if hessian == "auto":
@@ -600,10 +607,15 @@ class ReverseKLFit:
                     self.max_iter if self._max_iter_given else DEFAULT_MAX_ITER["limited-memory"]
                 )
         if self.hessian == "limited-memory":  # (also after the fallback above)
-            # Measured: the default ("scalar1") initial L-BFGS matrix makes the
-            # line search backtrack 3-5 times per iteration; "scalar2" ~1.1.
-            opts["ipopt.limited_memory_initialization"] = "scalar2"
-        self._solver = ca.nlpsol("qfit", "ipopt", nlp, opts)
+            # scipy's L-BFGS-B on the objective and its gradient in one call:
+            # measured on the Panda target (K = 10, N = 8), 30 + 30 iterations
+            # take 1.2 s and reach KL -18.7, where IPOPT's limited-memory mode
+            # takes 2.9 s to reach -15.7 (it calls the gradient twice per iteration).
+            kl_sym = kl_fn(ws, ps)
+            self._fg = ca.Function("qfit_kl_grad", [ws, ps], [kl_sym, ca.gradient(kl_sym, ws)])
+            self._solver = None
+        else:
+            self._solver = ca.nlpsol("qfit", "ipopt", nlp, opts)
 
         # Bounds on the log-diagonal of every Cholesky factor.
         self._log_std_lb = math.log(self.min_std)
@@ -733,18 +745,23 @@ class ReverseKLFit:
         Keeps the start point if the solve ends above it.
         """
         lbx, ubx = self._natural_bounds(w0[self._layout.logits], freeze)
-        sol = self._solver(x0=w0, p=p, lbx=lbx, ubx=ubx)
-        stats = self._solver.stats()
-        status = str(stats.get("return_status", "unknown"))
-        iters = int(stats.get("iter_count", 0))
-        if status not in ACCEPTABLE_STATUSES:
-            raise SolverError(
-                f"IPOPT failed in the {'frozen' if freeze else 'free'}-weights phase "
-                f"with status '{status}' after {iters} iterations"
-            )
+        phase = "frozen" if freeze else "free"
+        if self._solver is None:
+            w, iters, status = self._lbfgsb(w0, p, lbx, ubx, phase)
+        else:
+            sol = self._solver(x0=w0, p=p, lbx=lbx, ubx=ubx)
+            stats = self._solver.stats()
+            status = str(stats.get("return_status", "unknown"))
+            iters = int(stats.get("iter_count", 0))
+            if status not in ACCEPTABLE_STATUSES:
+                raise SolverError(
+                    f"IPOPT failed in the {phase}-weights phase "
+                    f"with status '{status}' after {iters} iterations"
+                )
+            w = np.asarray(sol["x"]).reshape(-1)
         # Re-evaluate at the projected point so that ``kl`` is exactly the
         # objective of the returned mixture.
-        w = self._clip(np.asarray(sol["x"]).reshape(-1))
+        w = self._clip(w)
         kl = float(self._kl_fn(w, p))
         if not math.isfinite(kl):
             raise SolverError(
@@ -753,6 +770,33 @@ class ReverseKLFit:
         if kl > kl0:
             return w0, kl0, iters, status
         return w, kl, iters, status
+
+    def _lbfgsb(
+        self, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, phase: str
+    ) -> tuple[np.ndarray, int, str]:
+        """scipy L-BFGS-B from ``w0`` within ``[lbx, ubx]``; returns ``(w, iterations, status)``.
+
+        Every termination (converged, iteration limit, a line search that
+        cannot progress) is accepted — the caller keeps the better of start
+        and end; a non-finite objective or gradient raises :class:`SolverError`.
+        """
+        p_dm = ca.DM(p)
+
+        def fun_and_grad(w: np.ndarray) -> tuple[float, np.ndarray]:
+            f, g = self._fg(w, p_dm)
+            f, g = float(f), np.asarray(g, dtype=float).ravel()
+            if not (math.isfinite(f) and np.all(np.isfinite(g))):
+                raise SolverError(
+                    f"L-BFGS-B, {phase}-weights phase: the objective or its gradient is not finite "
+                    f"at an iterate (value {f})"
+                )
+            return f, g
+
+        res = minimize(
+            fun_and_grad, w0, jac=True, method="L-BFGS-B", bounds=Bounds(lbx, ubx),
+            options={"maxiter": self.max_iter, "maxcor": 20, "gtol": self.tol, "ftol": 1e-12},
+        )
+        return np.asarray(res.x, dtype=float), int(res.nit), f"L-BFGS-B: {res.message}"
 
     def fit(self, p_value: np.ndarray, init: GaussianMixture | None = None) -> QFitResult:
         """Fit q to ``p̃(·; p_value)``.

@@ -7,6 +7,7 @@ after every refit) or the one-shot :func:`plan_queries`.
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -140,6 +141,9 @@ class QueryPlanner:
         dedup_tol: two optima closer than ``dedup_tol · |high - low|`` are one.
         qfit_options, solver_options: passed to :class:`~planner.qfit.ReverseKLFit`
             and :class:`~planner.multistart.MultiStartSolver`.
+        n_jobs: cores to use (default: all this process may run on): threads
+            for the q fit's batched target, forked processes for the IPOPT
+            starts. Results do not depend on it.
     """
 
     def __init__(
@@ -157,12 +161,18 @@ class QueryPlanner:
         dedup_tol: float = 1e-3,
         qfit_options: dict | None = None,
         solver_options: dict | None = None,
+        n_jobs: int | None = None,
     ):
         t0 = time.perf_counter()
         self.low = np.asarray(low, dtype=float)
         self.high = np.asarray(high, dtype=float)
         if self.low.ndim != 1 or self.low.shape != self.high.shape or np.any(self.high <= self.low):
             raise InvalidInputError("low and high must be 1-D of the same length with high > low")
+        if n_jobs is None:
+            n_jobs = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        if not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
+            raise InvalidInputError(f"n_jobs must be an integer >= 1 or None, got {n_jobs!r}")
+        self.n_jobs = int(n_jobs)
         self.target = Target(terms, dim=self.low.shape[0])
         self.solver = MultiStartSolver(self.target, constraints, self.low, self.high, **(solver_options or {}))
         self.qfit = ReverseKLFit(
@@ -172,7 +182,7 @@ class QueryPlanner:
             n_draws=n_draws,
             seed=seed,
             n_params=self.target.n_params,
-            batch_log_target=self.target.batch_function(n_components * n_draws),
+            batch_log_target=self.target.batch_function(n_components * n_draws, threads=self.n_jobs),
             **(qfit_options or {}),
         )
         self.n_components = int(n_components)
@@ -214,7 +224,7 @@ class QueryPlanner:
             starts.extend(extra)
             seeds.extend([-1] * self.extra_starts)
         t0 = time.perf_counter()
-        runs = self.solver.solve(np.array(starts), p)
+        runs = self.solver.solve(np.array(starts), p, n_jobs=self.n_jobs)
         timings["multistart"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()

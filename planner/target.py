@@ -50,17 +50,28 @@ class Target:
         self.breakdown_function = ca.Function("log_target_terms", [x, p], [ca.vertcat(*parts)])
         self._grad = ca.Function("log_target_grad", [x, p], [ca.gradient(self.expr, x)])
 
-    def batch_function(self, n_points: int) -> ca.Function:
+    def batch_function(self, n_points: int, threads: int = 1) -> ca.Function:
         """``F(X (D, n_points), p) -> (1, n_points)``: the target at every column (MX, vectorised).
 
         Each term's :meth:`~planner.terms.base.Term.batch_expression` (the same
         formula as :attr:`function`, evaluated a batch at a time), summed.
+        With ``threads > 1`` (and ``n_points`` divisible by it) the columns are
+        split into equal chunks evaluated by CasADi's thread map (every term is
+        a pure SX/MX expression, so this is safe; measured on the Panda target,
+        80 points: value and gradient 11.2 ms serial, 7.2 ms on 2 threads).
         """
-        X = ca.MX.sym("X", self.dim, int(n_points))
+        n_points, threads = int(n_points), max(1, int(threads))
+        if threads > 1 and n_points % threads == 0:
+            chunk = self.batch_function(n_points // threads)
+            X = ca.MX.sym("X", self.dim, n_points)
+            p = ca.MX.sym("p", self.n_params)
+            out = chunk.map(threads, "thread", threads)(X, p)
+            return ca.Function("log_target_batch", [X, p], [out], ["X", "p"], ["log_target"])
+        X = ca.MX.sym("X", self.dim, n_points)
         p = ca.MX.sym("p", self.n_params)
         rows = [t.batch_expression(X, p[self._offsets[i] : self._offsets[i + 1]]) for i, t in enumerate(self.terms)]
         for t, r in zip(self.terms, rows):
-            if r.shape != (1, int(n_points)):
+            if r.shape != (1, n_points):
                 raise InvalidInputError(f"term {t.name!r}: batch_expression must return (1, {n_points}), got {r.shape}")
         total = rows[0]
         for r in rows[1:]:

@@ -134,3 +134,41 @@ def test_numeric_constraint_in_ipopt_matches_expression_constraint():
     np.testing.assert_allclose(np.linalg.norm(a.x), np.sqrt(0.5), atol=1e-6)
     # the analytic optimum: the projection of (0.1, 0.2) onto the circle of radius sqrt(0.5)
     np.testing.assert_allclose(a.x, np.sqrt(0.5) * np.array([0.1, 0.2]) / np.hypot(0.1, 0.2), atol=1e-5)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_batch_function_equals_the_point_function(policy_xu, threads):
+    """The vectorised MX batch (information density and a mapped term) against the SX point function."""
+    target = Target([InformationDensity(policy_xu), RegionPrior([-1, -1], [1, 1], beta=0.5)], dim=2)
+    X = np.random.default_rng(7).uniform(-2, 2, (24, 2))
+    batch = target.batch_function(24, threads=threads)
+    p = target.parameters()
+    np.testing.assert_allclose(np.asarray(batch(X.T, p)).ravel(), target.evaluate(X, p), rtol=0, atol=1e-12)
+    Xs = ca.MX.sym("X", 2, 24)
+    grad = ca.Function("g", [Xs], [ca.gradient(ca.sum2(batch(Xs, p)), Xs)])
+    np.testing.assert_allclose(np.asarray(grad(X.T)).T, target.gradient(X, p), rtol=0, atol=1e-10)
+
+
+def test_information_density_is_stable_far_from_the_data(policy_xu):
+    """The column-wise log-sum-exp shifts: finite values and gradients at 1e3 from the data."""
+    target = Target([InformationDensity(policy_xu)], dim=2)
+    X = np.array([[1e3, -1e3], [0.0, 5e2], [-7e2, 1.0]])
+    vals = np.asarray(target.batch_function(3)(X.T, target.parameters())).ravel()
+    assert np.all(np.isfinite(vals)) and np.all(np.isfinite(target.gradient(X)))
+    np.testing.assert_allclose(vals, renyi2(policy_xu.condition(X).moment_matched("epistemic")), rtol=1e-12)
+
+
+def test_multistart_in_forked_processes_equals_sequential():
+    """n_jobs > 1 forks workers; with a numeric Callback constraint the runs are the same, in order."""
+    target = Target([ExpressionTerm(lambda x: -ca.sumsqr(x - ca.DM([0.1, 0.2])) + 0.3 * ca.sin(4 * x[0]))], dim=2)
+    numeric = NumericConstraint(2, 1, 0.5, np.inf, fun=lambda x: [x @ x], jac=lambda x: [2 * x])
+    solver = MultiStartSolver(target, [numeric], [-2, -2], [2, 2])
+    starts = np.random.default_rng(0).uniform(-2, 2, (5, 2))
+    seq = solver.solve(starts, n_jobs=1)
+    par = solver.solve(starts, n_jobs=2)
+    assert [r.status for r in seq] == [r.status for r in par]
+    for a, b in zip(seq, par):
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.start, b.start)
+    with pytest.raises(InvalidInputError, match="n_jobs"):
+        solver.solve(starts, n_jobs=0)

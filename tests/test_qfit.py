@@ -339,3 +339,27 @@ def test_target_with_a_callback_keeps_casadis_own_derivatives():
     assert res.kl < res.kl_history[0]
     with pytest.raises(InvalidInputError, match="limited-memory"):
         ReverseKLFit(f, 2, n_components=1, n_draws=4, seed=0, bounds=BOX, hessian="exact")
+
+
+def test_lbfgsb_non_finite_gradient_raises_solver_error():
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("nan_grad", [x], [-ca.sumsqr(x) + ca.sqrt(ca.fmax(x[0], 0))])
+    fitter = ReverseKLFit(f, 2, n_components=1, n_draws=4, bounds=BOX, hessian="limited-memory")
+    init = GaussianMixture([1.0], [[-1.0, 0.0]], [0.1 * np.eye(2)])
+    with pytest.raises(SolverError, match="L-BFGS-B.*not finite"):
+        fitter.fit(None, init=init)
+
+
+def test_batch_target_gives_the_same_fit_as_the_point_target():
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 2)
+    f = ca.Function("moving", [x, p], [-ca.sumsqr(x - p) + 0.2 * ca.cos(3 * x[1])])
+    X, P = ca.MX.sym("X", 2, 16), ca.MX.sym("p", 2)
+    batch = ca.Function("moving_batch", [X, P], [f.map(16)(X, P)])
+    for hessian in ("exact", "limited-memory"):
+        a = ReverseKLFit(f, 2, n_components=2, n_draws=8, seed=1, bounds=BOX, hessian=hessian).fit([0.3, -0.2])
+        b = ReverseKLFit(f, 2, n_components=2, n_draws=8, seed=1, bounds=BOX, hessian=hessian,
+                         batch_log_target=batch).fit([0.3, -0.2])
+        assert b.kl == pytest.approx(a.kl, abs=1e-8)
+        np.testing.assert_allclose(b.q.means, a.q.means, atol=1e-6)
+    with pytest.raises(InvalidInputError, match="batch_log_target"):
+        ReverseKLFit(f, 2, n_components=2, n_draws=4, bounds=BOX, batch_log_target=batch)

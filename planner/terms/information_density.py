@@ -35,6 +35,12 @@ class InformationDensity(Term):
 
         log N = -½ (Du log 2π + log|S_s,i| + Σ_l log(s_i + s_j λ_l) + Σ_l (Vᵀ(μ_i-μ_j))_l² / (s_i + s_j λ_l))
 
+    where ``Vᵀ(μ_i(x) - μ_j(x)) = A_ij x + r_ij`` is affine in ``x`` (see
+    :meth:`parameters`). :meth:`batch_expression` evaluates all of it on a
+    matrix of points with stacked matrices (one ``(K·Dx, Dx)`` and one
+    ``(P·Du, Dx)`` product, ``P = K(K+1)/2`` pairs); :meth:`expression` is the
+    same code on one point.
+
     The policy's numbers enter as NLP parameters, padded to
     ``policy.n_components`` components with zero weight, so the expression
     is built once and survives refits. The numpy twin of this formula is
