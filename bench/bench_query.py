@@ -51,7 +51,7 @@ from scipy.optimize import minimize  # noqa: E402
 
 from models import BGMMPolicy  # noqa: E402
 from models.errors import ActiveBGMMError  # noqa: E402
-from planner.problems import DEFAULTS, build_problem  # noqa: E402
+from planner.problems import DEFAULTS, build_problem, planner_defaults  # noqa: E402
 from planner.query import QueryPlanner  # noqa: E402
 from robot.tasks import load_task  # noqa: E402
 
@@ -88,10 +88,7 @@ def build_planner(task, world, policy):
     t0 = time.perf_counter()
     problem = build_problem(task, policy, world=world)
     t_problem = time.perf_counter() - t0
-    opts = {"n_components": d["q_components"], "n_draws": d["n_draws"], "extra_starts": d["extra_starts"],
-            "seed": SEED, "feasibility": problem.feasibility}
-    if d["qfit_max_iter"] is not None:
-        opts["qfit_options"] = {"max_iter": d["qfit_max_iter"]}
+    opts = dict(planner_defaults(task.kind), seed=SEED, feasibility=problem.feasibility)
     t0 = time.perf_counter()
     planner = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high, **opts)
     return problem, planner, t_problem, time.perf_counter() - t0

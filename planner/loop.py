@@ -13,7 +13,7 @@ from models.entropy import renyi2
 from models.errors import ActiveBGMMError, InvalidInputError
 from models.poe import LinearTracker, ProductOfExperts
 
-from .problems import DEFAULTS, build_problem
+from .problems import DEFAULTS, build_problem, planner_defaults
 from .query import QueryPlanner, QueryResult
 
 __all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES"]
@@ -101,7 +101,9 @@ class ActiveLearner:
     ):
         if strategy not in STRATEGIES:
             raise InvalidInputError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
-        defaults = DEFAULTS.get(getattr(world.task, "kind", ""), DEFAULTS["point2d"])
+        kind = getattr(world.task, "kind", "")
+        kind = kind if kind in DEFAULTS else "point2d"
+        defaults = DEFAULTS[kind]
         n_components = n_components or defaults["n_components"]
         q_components = q_components or defaults["q_components"]
         n_draws = n_draws or defaults["n_draws"]
@@ -114,15 +116,9 @@ class ActiveLearner:
         self.demonstrations = [world.demonstrate(s) for s in world.initial_starts()]
         self._fit()
         problem = build_problem(world.task, self.policy, world=world, **(problem_options or {}))
-        opts = {
-            "n_components": q_components,
-            "n_draws": n_draws,
-            "extra_starts": defaults["extra_starts"],
-            "seed": self.seed,
-            "feasibility": problem.feasibility,
-        }
-        if defaults["qfit_max_iter"] is not None:
-            opts["qfit_options"] = {"max_iter": defaults["qfit_max_iter"]}
+        opts = planner_defaults(kind)
+        opts.update({"n_components": q_components, "n_draws": n_draws, "seed": self.seed,
+                     "feasibility": problem.feasibility})
         opts.update(planner_options or {})
         self.planner = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high, **opts)
         self.tracker = world.stabilizer()

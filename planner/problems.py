@@ -15,14 +15,32 @@ from .terms.base import Term
 from .terms.information_density import InformationDensity
 from .terms.region_prior import RegionPrior
 
-__all__ = ["Problem", "point2d_problem", "build_problem", "DEFAULTS"]
+__all__ = ["Problem", "point2d_problem", "build_problem", "DEFAULTS", "planner_defaults"]
 
 #: Per task kind: BGMM components, q components, draws per q component, q-fit
-#: iteration cap (None: the fit's own default), extra uniform IPOPT starts. Measured trade-offs in README.md.
+#: iteration cap (None: the fit's own default), extra uniform IPOPT starts, and
+#: options of the multi-start IPOPT (:class:`~planner.multistart.MultiStartSolver`).
+#: The Panda's runs stop at 100 iterations (converged runs take 25-100; the few
+#: that wander to 200 cost a whole core for 1.7 s) and at tolerance 1e-6.
+#: Measured trade-offs in README.md.
 DEFAULTS = {
-    "point2d": {"n_components": 8, "q_components": 6, "n_draws": 8, "qfit_max_iter": None, "extra_starts": 6},
-    "panda": {"n_components": 20, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0},
+    "point2d": {"n_components": 8, "q_components": 6, "n_draws": 8, "qfit_max_iter": None, "extra_starts": 6,
+                "solver_options": {}},
+    "panda": {"n_components": 20, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
+              "solver_options": {"tol": 1e-6, "max_iter": 100}},
 }
+
+
+def planner_defaults(kind: str) -> dict:
+    """The :class:`~planner.query.QueryPlanner` keyword arguments of :data:`DEFAULTS` for a task kind."""
+    if kind not in DEFAULTS:
+        raise InvalidInputError(f"no defaults for task kind {kind!r}")
+    d = DEFAULTS[kind]
+    opts = {"n_components": d["q_components"], "n_draws": d["n_draws"], "extra_starts": d["extra_starts"],
+            "solver_options": dict(d["solver_options"])}
+    if d["qfit_max_iter"] is not None:
+        opts["qfit_options"] = {"max_iter": d["qfit_max_iter"]}
+    return opts
 
 
 @dataclass(frozen=True)

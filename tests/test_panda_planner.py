@@ -13,7 +13,7 @@ from scipy.special import log_ndtr  # noqa: E402
 
 from models import BGMMPolicy  # noqa: E402
 from planner.panda_problem import panda_problem  # noqa: E402
-from planner.problems import DEFAULTS  # noqa: E402
+from planner.problems import DEFAULTS, planner_defaults  # noqa: E402
 from planner.query import QueryPlanner  # noqa: E402
 from planner.target import Target  # noqa: E402
 from planner.terms import JointLimits, UprightPrior  # noqa: E402
@@ -70,8 +70,8 @@ def planned(world):
     )
     problem = panda_problem(world.task, policy, world=world)
     planner = QueryPlanner(
-        problem.terms, problem.constraints, problem.low, problem.high, n_components=D["q_components"],
-        n_draws=D["n_draws"], qfit_options={"max_iter": D["qfit_max_iter"]}, feasibility=problem.feasibility,
+        problem.terms, problem.constraints, problem.low, problem.high, feasibility=problem.feasibility,
+        **planner_defaults("panda"),
     )
     return problem, planner, planner.plan(n_queries=3)
 
