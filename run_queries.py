@@ -71,6 +71,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--n-components", type=int, default=None, help="BGMM components (default: per task)")
     p.add_argument("--q-components", type=int, default=None, help="components of q(x) (default: per task)")
     p.add_argument("--beta", type=float, default=1.0, help="weight of the region prior β (default 1)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="cores for the q fit and the IPOPT starts (default: all available; results do not depend on it)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of tables")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -120,6 +122,8 @@ def main(argv=None) -> int:
     try:
         if args.iterations < 0 or args.repeats < 1 or args.n_queries < 1:
             raise ValueError("--iterations must be >= 0, --repeats and --n-queries >= 1")
+        if args.jobs is not None and args.jobs < 1:
+            raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
         task = load_task(args.task)
     except (ActiveBGMMError, ValueError) as exc:
         print(f"run-queries: error: {exc}", file=sys.stderr)
@@ -156,6 +160,7 @@ def main(argv=None) -> int:
                     q_components=args.q_components,
                     n_queries=max(args.n_queries, 3),
                     problem_options={"beta": args.beta},
+                    planner_options={"n_jobs": args.jobs},
                 )
                 learners[(strategy, seed)] = learner
                 run = {"strategy": strategy, "seed": seed, "history": [], "rounds": []}

@@ -98,6 +98,8 @@ def test_bad_input_gives_a_clear_error_and_keeps_existing_results(tmp_path, caps
     assert "already holds results" in capsys.readouterr().err
     assert (full / "history.json").read_text() == "[1]"
     assert run_queries.main(["--iterations", "-1", "--out", str(tmp_path / "y")]) == 2
+    assert run_queries.main(["--jobs", "0", "--out", str(tmp_path / "z")]) == 2
+    assert "--jobs" in capsys.readouterr().err
 
 
 def test_unknown_key_in_a_user_task_is_named(tmp_path, capsys):
