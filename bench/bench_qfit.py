@@ -1,166 +1,115 @@
-"""Timing of :class:`planner.qfit.ReverseKLFit` on synthetic information-density targets.
+"""Timing of :class:`planner.qfit.ReverseKLFit` on the real information-density target.
 
-The target is the shape of math.md §6 written directly in CasADi SX:
+The target is the one the planner builds (``planner.target.Target``):
+``H2(p_ep(u | x)) + β log p_sim(x)`` of a :class:`models.BGMMPolicy` fitted
+to synthetic smooth state-action data (Dx = Du = D), with the policy's
+numbers as the NLP parameters. Per case, in the same run:
 
-    log p̃(x; p) = H2(p_ep(u | x; p)) + β log N(x | (a+b)/2, diag((b-a)²/12))
+* 2-D (K = 6 q components, 8 policy components): IPOPT with the exact
+  chain-rule Hessian (the default up to 4-D) against L-BFGS-B;
+* 7-D (K = 10, 20 policy components, the Panda's sizes): L-BFGS-B on the
+  vectorised batch (``batch_log_target``, serial and on 2 threads) against
+  L-BFGS-B on the point function mapped over the draws and expanded to SX
+  (the baseline: what the fit did without the batch).
 
-with ``p_ep`` the moment-matched epistemic mixture of a random Student-t
-policy with ``J`` components (gate ``w_j(x)``, means ``b_j + A_j (x - m_j)``,
-covariances ``e_j(x) ν_c/(ν_c-2) S_s,j``), H2 evaluated with the pair
-eigenbases of math.md §5b. The policy's gate weights, input means, input
-whitening factors and regressions are the NLP parameters ``p``; the Schur
-complements ``S_s,j`` and dofs are fixed.
+Each case: construction time, a cold fit (from the box), then warm fits
+after small parameter perturbations (as across active-learning rounds).
+Wall seconds, medians; the machine is shared, compare the ratios.
 
-Run from the repository root: ``PYTHONPATH=. python bench/bench_qfit.py``
-(``--full`` adds the slow cases). Prints construction time and cold /
-warm-started fit times; CPU time is reported because the machine is shared.
+Run: ``python bench/bench_qfit.py``
 """
 
 from __future__ import annotations
 
-import argparse
-import math
-import time
+import os
 
-import casadi as ca
-import numpy as np
-from scipy.linalg import eigh
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from planner.qfit import ReverseKLFit
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-__all__ = ["synthetic_target", "main"]
+import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-def synthetic_target(
-    dx: int, du: int, n_policy: int, rng: np.random.Generator, beta: float = 1.0
-) -> tuple[ca.Function, np.ndarray, tuple[np.ndarray, np.ndarray]]:
-    """Random information-density target ``f(x, p)`` over the box ``[-1, 1]^dx``.
+from models import BGMMPolicy  # noqa: E402
+from planner.qfit import ReverseKLFit  # noqa: E402
+from planner.target import Target  # noqa: E402
+from planner.terms import InformationDensity, RegionPrior  # noqa: E402
 
-    Returns:
-        ``(f, p_value, (low, high))``.
-    """
-    low, high = -np.ones(dx), np.ones(dx)
-    n_tri = dx * (dx + 1) // 2
-    per = 1 + dx + n_tri + du + du * dx
-    x = ca.SX.sym("x", dx)
-    p = ca.SX.sym("p", n_policy * per)
-
-    dof = rng.uniform(5.0, 15.0, n_policy)  # ν'_j
-    nu_c = dof + dx
-    mm = nu_c / (nu_c - 2.0)
-    schur = []
-    for _ in range(n_policy):
-        a = rng.standard_normal((du, du)) * 0.1
-        schur.append(a @ a.T + 0.02 * np.eye(du))
-
-    rows, cols = np.tril_indices(dx, -1)
-    log_gate, means, scal = [], [], []
-    for j in range(n_policy):
-        blk = p[j * per : (j + 1) * per]
-        log_pi = blk[0]
-        m = blk[1 : 1 + dx]
-        tri = blk[1 + dx : 1 + dx + n_tri]
-        b = blk[1 + dx + n_tri : 1 + dx + n_tri + du]
-        a = ca.reshape(blk[1 + dx + n_tri + du :], du, dx)
-        w = ca.SX.zeros(dx, dx)  # whitening factor W_j = chol((S^ii)^-1)ᵀ, lower
-        for i in range(dx):
-            w[i, i] = ca.exp(tri[i])
-        for t, (i, k) in enumerate(zip(rows, cols)):
-            w[int(i), int(k)] = tri[dx + t]
-        r = x - m
-        d2 = ca.sumsqr(ca.mtimes(w, r))
-        logdet_s = -2.0 * ca.sum1(tri[:dx])
-        log_st = (
-            math.lgamma(0.5 * (dof[j] + dx))
-            - math.lgamma(0.5 * dof[j])
-            - 0.5 * dx * math.log(dof[j] * math.pi)
-            - 0.5 * logdet_s
-            - 0.5 * (dof[j] + dx) * ca.log(1.0 + d2 / dof[j])
-        )
-        log_gate.append(log_pi + log_st)
-        means.append(b + ca.mtimes(a, r))
-        scal.append(mm[j] * (d2 / nu_c[j] + 1e-9))
-    gate = ca.vertcat(*log_gate)
-    log_w = gate - ca.logsumexp(gate)
-
-    terms = []
-    for i in range(n_policy):
-        for j in range(i, n_policy):
-            vals, vecs = eigh(schur[j], schur[i])  # S_j v = λ S_i v, Vᵀ S_i V = I
-            logdet_i = float(np.linalg.slogdet(schur[i])[1])
-            d = means[i] - means[j]
-            proj = ca.mtimes(ca.DM(vecs.T), d)
-            denom = scal[i] + scal[j] * ca.DM(vals)
-            maha = ca.sum1(proj * proj / denom)
-            logdet = logdet_i + ca.sum1(ca.log(denom))
-            mult = 0.0 if i == j else math.log(2.0)
-            terms.append(
-                log_w[i] + log_w[j] + mult - 0.5 * (du * math.log(2 * math.pi) + logdet + maha)
-            )
-    h2 = -ca.logsumexp(ca.vertcat(*terms))
-    centre, var = 0.5 * (low + high), (high - low) ** 2 / 12.0
-    log_sim = -0.5 * ca.sum1((x - centre) ** 2 / var)
-    f = ca.Function("info_density", [x, p], [h2 + beta * log_sim], ["x", "p"], ["log_p"])
-
-    p_value = np.empty((n_policy, per))
-    p_value[:, 0] = np.log(rng.dirichlet(np.ones(n_policy)))
-    p_value[:, 1 : 1 + dx] = rng.uniform(-0.8, 0.8, (n_policy, dx))
-    tri_v = np.zeros((n_policy, n_tri))
-    tri_v[:, :dx] = np.log(1.0 / rng.uniform(0.15, 0.4, (n_policy, dx)))
-    tri_v[:, dx:] = rng.normal(0.0, 0.5, (n_policy, n_tri - dx))
-    p_value[:, 1 + dx : 1 + dx + n_tri] = tri_v
-    p_value[:, 1 + dx + n_tri :] = rng.normal(0.0, 0.5, (n_policy, du + du * dx))
-    return f, p_value.reshape(-1), (low, high)
+__all__ = ["main"]
 
 
-def _perturb(p_value: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    return p_value + rng.normal(0.0, 0.05, p_value.shape)
+def make_target(dim: int, n_policy: int, seed: int = 0) -> tuple[Target, tuple[np.ndarray, np.ndarray]]:
+    """The planner's target for a BGMM fitted to strands of a smooth vector field on ``[-1, 1]^dim``."""
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0, 1, (40 * n_policy, 1))
+    direction = rng.normal(size=(1, dim))
+    X = np.tanh(2 * (t - 0.5) * direction + 0.3 * np.sin(5 * t + np.arange(dim))) + 0.02 * rng.normal(size=(t.size, dim))
+    U = np.cos(3 * X[:, ::-1]) + 0.05 * rng.normal(size=X.shape)
+    policy = BGMMPolicy(n_policy, random_state=seed).fit(X, U)
+    low, high = -np.ones(dim), np.ones(dim)
+    return Target([InformationDensity(policy), RegionPrior(low, high)], dim), (low, high)
 
 
-def _timed_fit(fitter: ReverseKLFit, p_value: np.ndarray, init=None):
-    cpu = time.process_time()
-    res = fitter.fit(p_value, init=init)
-    return res, time.process_time() - cpu
-
-
-def bench_case(
-    dx: int, du: int, n_policy: int, k: int, hessian: str, max_iter: int, repeats: int = 3
-) -> None:
-    """Print construction time and cold / warm-started fit times (CPU and wall)."""
-    rng = np.random.default_rng(1)
-    f, p_value, box = synthetic_target(dx, du, n_policy, rng)
+def run_case(name: str, target: Target, box, k: int, n_draws: int, repeats: int, **fit_options) -> dict:
     t0 = time.perf_counter()
-    fitter = ReverseKLFit(f, dx, n_components=k, n_draws=16, bounds=box, hessian=hessian, max_iter=max_iter)
-    t_build = time.perf_counter() - t0
-    cold, cold_cpu = _timed_fit(fitter, p_value)
-    warm, prev, p_cur = [], cold, p_value
+    fitter = ReverseKLFit(target.function, target.dim, n_components=k, n_draws=n_draws, seed=0,
+                          n_params=target.n_params, bounds=box, **fit_options)
+    build = time.perf_counter() - t0
+    p = target.parameters()
+    rng = np.random.default_rng(1)
+    cold = fitter.fit(p)
+    warm, prev, p_cur = [], cold, p
     for _ in range(repeats):
-        p_cur = _perturb(p_cur, rng)
-        prev, cpu = _timed_fit(fitter, p_cur, init=prev.q)
-        warm.append((prev, cpu))
-    print(
-        f"dim {dx}, K={k}, J={n_policy}, f={f.n_instructions()} SX instr, {hessian}, max_iter={max_iter}: "
-        f"construct {t_build:.1f} s | cold {cold_cpu:.2f} s CPU ({cold.seconds:.2f} wall), "
-        f"{cold.iterations} it, KL {cold.kl_history[0]:.3f} -> {cold.kl:.3f} [{cold.status}] | "
-        f"warm median {np.median([c for _, c in warm]):.2f} s CPU, "
-        f"{int(np.median([r.iterations for r, _ in warm]))} it",
-        flush=True,
-    )
+        p_cur = p_cur + rng.normal(0.0, 1e-3, p_cur.shape) * (np.abs(p_cur) > 0)
+        prev = fitter.fit(p_cur, init=prev.q)
+        warm.append(prev)
+    return {"name": name, "build": build, "cold": cold, "warm": float(np.median([w.seconds for w in warm])),
+            "warm_iters": int(np.median([w.iterations for w in warm]))}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--full", action="store_true", help="also the slow cases (7-D exact, 7-D long L-BFGS)")
-    args = parser.parse_args()
-    bench_case(2, 1, 4, 6, "exact", 200)
-    bench_case(2, 1, 4, 6, "limited-memory", 200)
-    bench_case(7, 1, 20, 10, "limited-memory", 15)
-    bench_case(7, 1, 20, 10, "limited-memory", 30)
-    if args.full:
-        bench_case(7, 1, 20, 10, "limited-memory", 200, repeats=1)
-        bench_case(7, 1, 5, 4, "exact", 200, repeats=1)
-        bench_case(7, 1, 5, 4, "limited-memory", 200, repeats=1)
+def report(rows: list[dict]) -> None:
+    base = rows[-1]["cold"].seconds
+    print(f"{'case':<58} {'build s':>8} {'cold s':>8} {'iters':>6} {'KL':>9} {'warm s':>7} {'vs last':>8}")
+    for r in rows:
+        c = r["cold"]
+        print(f"{r['name']:<58} {r['build']:>8.2f} {c.seconds:>8.3f} {c.iterations:>6} {c.kl:>9.3f} "
+              f"{r['warm']:>7.3f} {c.seconds / base:>8.2f}")
+    print()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3, help="warm fits per case (default 3)")
+    ap.add_argument("--max-iter", type=int, default=30, help="L-BFGS-B iterations per phase in 7-D (default 30)")
+    args = ap.parse_args(argv)
+
+    target, box = make_target(2, 8)
+    print(f"2-D: target {target.function.n_instructions()} SX instructions, K = 6 x 8 draws")
+    report([
+        run_case("IPOPT, exact chain-rule Hessian, batch objective (ours)", target, box, 6, 8, args.repeats,
+                 hessian="exact", batch_log_target=target.batch_function(48)),
+        run_case("L-BFGS-B, batch objective", target, box, 6, 8, args.repeats,
+                 hessian="limited-memory", max_iter=200, batch_log_target=target.batch_function(48)),
+    ])
+
+    target, box = make_target(7, 20)
+    n = 10 * 8
+    print(f"7-D: target {target.function.n_instructions()} SX instructions, K = 10 x 8 draws, "
+          f"max_iter {args.max_iter} per phase")
+    report([
+        run_case("L-BFGS-B, batch objective on 2 threads (ours)", target, box, 10, 8, args.repeats,
+                 hessian="limited-memory", max_iter=args.max_iter, batch_log_target=target.batch_function(n, threads=2)),
+        run_case("L-BFGS-B, batch objective, 1 thread", target, box, 10, 8, args.repeats,
+                 hessian="limited-memory", max_iter=args.max_iter, batch_log_target=target.batch_function(n)),
+        run_case("L-BFGS-B, point function mapped and expanded (baseline)", target, box, 10, 8, args.repeats,
+                 hessian="limited-memory", max_iter=args.max_iter),
+    ])
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -100,6 +100,10 @@ class MultiStartSolver:
         # optima on an active clearance constraint just outside it (then rejected).
         opts.update({"ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol), "ipopt.hessian_approximation": hessian,
                      "ipopt.bound_relax_factor": 0.0})
+        t = target
+        opts["grad_f"] = ca.Function(
+            "query_grad_f", [t.x_sym, t.p_sym], [-t.expr, -ca.gradient(t.expr, t.x_sym)], ["x", "p"], ["f", "grad_f_x"]
+        )
         if hessian == "exact":
             opts["hess_lag"] = self._lagrangian_hessian(x, p, g)
         opts.update(options or {})
@@ -109,6 +113,8 @@ class MultiStartSolver:
 
     def _lagrangian_hessian(self, x: ca.MX, p: ca.MX, g: ca.MX) -> ca.Function:
         """IPOPT's ``hess_lag``: ``triu(lam_f ∇²(-log p̃) + ∇²(lam_gᵀ g))``.
+
+        (``grad_f`` likewise comes straight from the SX expression.)
 
         The objective's Hessian is taken symbolically on the target's SX
         expression (measured on the Panda target: 2.4 ms, against 6.7 ms for
