@@ -29,7 +29,9 @@ class LocalSolution:
     """The result of one IPOPT run from one start.
 
     Attributes:
-        x: the optimum reached; start: where the run began.
+        x: the optimum reached; start: where IPOPT began (the seed after
+            :meth:`MultiStartSolver.repair`); seed: the given start, clipped to the box.
+        repair_steps: Gauss-Newton steps the repair took (0: the seed was feasible).
         log_target: ``log p̃(x)``.
         status: IPOPT's return status; iterations: its iteration count.
         converged: ``status`` is one of :data:`SUCCESS_STATUSES`.
@@ -46,6 +48,8 @@ class LocalSolution:
     converged: bool
     margin: float
     seconds: float
+    seed: np.ndarray | None = None
+    repair_steps: int = 0
 
 
 class MultiStartSolver:
@@ -61,6 +65,9 @@ class MultiStartSolver:
         constraints: feasibility constraints.
         low, high: box bounds on ``x`` (the query region).
         max_iter, tol: IPOPT options.
+        repair_steps: before IPOPT, at most this many damped Gauss-Newton steps
+            move each start onto the constraints it violates (see :meth:`repair`;
+            0 disables).
         hessian: ``"auto"``, ``"exact"`` or ``"limited-memory"``.
         options: extra IPOPT / nlpsol options.
     """
@@ -76,6 +83,7 @@ class MultiStartSolver:
         tol: float = 1e-8,
         hessian: str = "auto",
         options: dict | None = None,
+        repair_steps: int = 30,
     ):
         self.target = target
         self.constraints = tuple(constraints)
@@ -100,33 +108,31 @@ class MultiStartSolver:
         # optima on an active clearance constraint just outside it (then rejected).
         opts.update({"ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol), "ipopt.hessian_approximation": hessian,
                      "ipopt.bound_relax_factor": 0.0})
-        t = target
-        opts["grad_f"] = ca.Function(
-            "query_grad_f", [t.x_sym, t.p_sym], [-t.expr, -ca.gradient(t.expr, t.x_sym)], ["x", "p"], ["f", "grad_f_x"]
-        )
+        # The objective's derivatives straight from the vectorised expression of one point
+        # (measured on the Panda target: gradient 0.34 ms, Hessian 2.15 ms; from the SX point
+        # function 0.56 / 2.48 ms; CasADi's default through the MX call: 0.9 / 6.7 ms).
+        neg = -target.batch_function(1)(x, p)
+        opts["grad_f"] = ca.Function("query_grad_f", [x, p], [neg, ca.gradient(neg, x)], ["x", "p"], ["f", "grad_f_x"])
         if hessian == "exact":
-            opts["hess_lag"] = self._lagrangian_hessian(x, p, g)
+            opts["hess_lag"] = self._lagrangian_hessian(x, p, g, neg)
         opts.update(options or {})
         f = -target.function(x, p)
         self._solver = ca.nlpsol("query", "ipopt", {"x": x, "p": p, "f": f, "g": g}, opts)
         self._g = ca.Function("g", [x], [g])
+        self._g_and_jac = ca.Function("g_and_jac", [x], [g, ca.jacobian(g, x)])
+        if not isinstance(repair_steps, (int, np.integer)) or repair_steps < 0:
+            raise InvalidInputError(f"repair_steps must be an integer >= 0, got {repair_steps!r}")
+        self.repair_steps = int(repair_steps)
 
-    def _lagrangian_hessian(self, x: ca.MX, p: ca.MX, g: ca.MX) -> ca.Function:
+    def _lagrangian_hessian(self, x: ca.MX, p: ca.MX, g: ca.MX, neg: ca.MX) -> ca.Function:
         """IPOPT's ``hess_lag``: ``triu(lam_f ∇²(-log p̃) + ∇²(lam_gᵀ g))``.
 
-        (``grad_f`` likewise comes straight from the SX expression.)
-
-        The objective's Hessian is taken symbolically on the target's SX
-        expression (measured on the Panda target: 2.4 ms, against 6.7 ms for
-        CasADi's default forward-over-reverse through the MX call of the same
-        function); the constraints' part is CasADi's own.
+        The objective's part is the Hessian of ``neg = -log p̃`` (the vectorised
+        expression of one point); the constraints' part is CasADi's own.
         """
-        target = self.target
-        hess_obj, _ = ca.hessian(-target.expr, target.x_sym)
-        hess_obj_fn = ca.Function("query_hess_f", [target.x_sym, target.p_sym], [ca.triu(hess_obj)])
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", g.shape[0])
-        out = lam_f * hess_obj_fn(x, p)
+        out = lam_f * ca.triu(ca.hessian(neg, x)[0])
         if g.shape[0]:
             out = out + ca.triu(ca.hessian(ca.dot(lam_g, g), x)[0])
         return ca.Function("query_hess_lag", [x, p, lam_f, lam_g], [out], ["x", "p", "lam_f", "lam_g"], ["hess"])
@@ -172,8 +178,49 @@ class MultiStartSolver:
                 _FORKED_SOLVER = None
         return [self._solve_one(x0, p) for x0 in x0s]
 
-    def _solve_one(self, x0: np.ndarray, p: np.ndarray) -> LocalSolution:
+    def _violation(self, g: np.ndarray, slack: float) -> np.ndarray:
+        """Per row: the change of ``g`` that puts it ``slack`` inside its bounds (0 where it is)."""
+        lo = np.where(np.isfinite(self.lbg), self.lbg + slack, -np.inf)
+        hi = np.where(np.isfinite(self.ubg), self.ubg - slack, np.inf)
+        return np.where(g < lo, lo - g, np.where(g > hi, hi - g, 0.0))
+
+    def repair(self, x0, max_steps: int | None = None, slack: float = 1e-3, damping: float = 1e-6) -> tuple[np.ndarray, int]:
+        """Move a start onto the constraint rows it violates: ``(x, steps)``.
+
+        Damped Gauss-Newton on the violated rows ``A`` (minimum-norm step)::
+
+            v = (bound ± slack) - g_A(x),   x ← clip(x + J_Aᵀ (J_A J_Aᵀ + λ I)⁻¹ v, low, high)
+
+        until no row is violated or ``max_steps`` (default :attr:`repair_steps`).
+        The end point is kept only if its total violation is smaller than the
+        start's. Measured on the Panda (starts at q means, 1-1.8 m deep in the
+        table or the box): 6-9 steps make 9 of 10 feasible, ~25 ms each, and IPOPT
+        then needs 440 iterations for the 10 starts instead of 556, most of them
+        spent in tiny steps through the penetrations otherwise.
+        """
+        x = np.clip(np.asarray(x0, dtype=float), self.low, self.high)
+        max_steps = self.repair_steps if max_steps is None else int(max_steps)
+        if not self.lbg.size or max_steps == 0:
+            return x, 0
+        g, jac = (np.asarray(v, dtype=float) for v in self._g_and_jac(x))
+        v = self._violation(g.ravel(), slack)
+        start_violation = float(np.sum(np.abs(v)))
+        xk, steps = x, 0
+        while steps < max_steps and np.any(v != 0):
+            active = v != 0
+            ja = jac[active]
+            step = ja.T @ np.linalg.solve(ja @ ja.T + damping * np.eye(ja.shape[0]), v[active])
+            xk = np.clip(xk + step, self.low, self.high)
+            steps += 1
+            g, jac = (np.asarray(u, dtype=float) for u in self._g_and_jac(xk))
+            v = self._violation(g.ravel(), slack)
+        if not np.all(np.isfinite(xk)) or float(np.sum(np.abs(v))) >= start_violation:
+            return x, steps
+        return xk, steps
+
+    def _solve_one(self, seed: np.ndarray, p: np.ndarray) -> LocalSolution:
         t0 = time.perf_counter()
+        x0, steps = self.repair(seed)
         sol = self._solver(x0=x0, p=p, lbx=self.low, ubx=self.high, lbg=self.lbg, ubg=self.ubg)
         stats = self._solver.stats()
         x = np.asarray(sol["x"]).ravel()
@@ -187,6 +234,8 @@ class MultiStartSolver:
             converged=status in SUCCESS_STATUSES,
             margin=self.constraint_margin(x),
             seconds=time.perf_counter() - t0,
+            seed=seed,
+            repair_steps=steps,
         )
 
 

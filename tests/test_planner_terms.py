@@ -172,3 +172,23 @@ def test_multistart_in_forked_processes_equals_sequential():
         np.testing.assert_array_equal(a.start, b.start)
     with pytest.raises(InvalidInputError, match="n_jobs"):
         solver.solve(starts, n_jobs=0)
+
+
+def test_repair_moves_a_start_out_of_violated_constraints_and_ipopt_converges():
+    """Starts inside an obstacle are projected out (Gauss-Newton on the violated rows) before IPOPT."""
+    target = Target([ExpressionTerm(lambda x: -ca.sumsqr(x - ca.DM([0.05, 0.0])))], dim=2)
+    box = BoxClearance([[0.0, 0.0]], [[0.3, 0.2]], margin=0.05)
+    solver = MultiStartSolver(target, [box], [-1, -1], [1, 1])
+    inside = np.array([0.1, 0.05])
+    x, steps = solver.repair(inside)
+    assert steps >= 1 and solver.constraint_margin(x) >= 0
+    assert _exact_box_sdf(x[None], np.zeros(2), np.array([0.3, 0.2]))[0] >= 0.05
+    run = solver.solve([inside])[0]
+    assert run.converged and run.repair_steps == steps
+    np.testing.assert_array_equal(run.seed, inside)
+    np.testing.assert_allclose(run.start, x)
+    # a feasible start is left alone
+    y, k = solver.repair([0.8, 0.8])
+    assert k == 0 and np.array_equal(y, [0.8, 0.8])
+    no_repair = MultiStartSolver(target, [box], [-1, -1], [1, 1], repair_steps=0).solve([inside])[0]
+    np.testing.assert_array_equal(no_repair.start, inside)
