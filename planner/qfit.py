@@ -59,12 +59,17 @@ shared 2-core machine):
 
 * 2-D task (K = 6, N = 8, 8 policy components): exact, 81 iterations,
   0.51 s cold (CasADi's own Hessian of the expanded NLP: 1.15 s for the same
-  iterates, its construction 3.1 s against 0.5 s). L-BFGS-B reaches a worse
-  local optimum (KL 1.83 against 1.60 in 0.28 s).
+  iterates, its construction 3.1 s against 0.5 s). L-BFGS-B (200 + 200) ends in
+  a worse local optimum there (KL 1.83 against 1.60, 0.28 s) but in a better
+  one on the synthetic 2-D target of ``bench/bench_qfit.py`` (0.44 against
+  1.17): which local optimum each reaches depends on the target; exact
+  Newton converges in fewer, costlier iterations.
 * Panda (D = 7, K = 10, N = 8, 20 policy components, a 50k-instruction
   target): with the vectorised ``batch_log_target`` on 2 threads one
   objective-and-gradient call takes ≈ 7 ms; 30 + 30 L-BFGS-B iterations
-  take 0.8 s and reach KL -18.7 (IPOPT's limited-memory mode: -15.7 in
+  take 0.8 s (``bench/bench_qfit.py``: 0.73 s, against 0.99 s on one thread
+  and 1.78 s for the point function mapped over the draws and expanded, whose
+  construction takes 12.6 s against 2.4 s) and reach KL -18.7 (IPOPT's limited-memory mode: -15.7 in
   2.9 s; 100 + 100 L-BFGS-B iterations: -20.3). The exact Hessian would cost
   ≈ 4 ms per draw. Hence the budget :data:`DEFAULT_MAX_ITER` and warm
   starts (the optimisation continues across active-learning iterations).
