@@ -153,6 +153,14 @@ class CollisionWorld:
         )
         self._cache_q: np.ndarray | None = None
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
+        model = panda.model
+        #: per joint, 1 on the velocity columns of the joints that move it (its support), else 0
+        self._support_mask = np.zeros((model.njoints, model.nv))
+        for j in range(1, model.njoints):
+            for s in model.supports[j]:
+                if s > 0:
+                    idx, nv = model.joints[s].idx_v, model.joints[s].nv
+                    self._support_mask[j, idx : idx + nv] = 1.0
 
     # ------------------------------------------------------------------ construction
 
@@ -237,27 +245,22 @@ class CollisionWorld:
         model, data = self.panda.model, self._data
         pin.computeJointJacobians(model, data, q)  # also runs forward kinematics
         self._place()
-        n_pairs = self.n_pairs
-        d = np.empty(n_pairs)
-        pa, pb = np.empty((n_pairs, 3)), np.empty((n_pairs, 3))
-        for k, (a, b, obst) in enumerate(self._pairs):
-            d[k], pa[k], pb[k] = self._distance(a, b, obst)
+        found = [self._distance(a, b, obst) for a, b, obst in self._pairs]
+        d = np.array([f[0] for f in found])
+        pa, pb = np.array([f[1] for f in found]), np.array([f[2] for f in found])
         diff = pa - pb
         norm = np.linalg.norm(diff, axis=1)
         defined = norm >= 1e-12
         n = np.where(defined[:, None], diff / np.where(defined, norm, 1.0)[:, None], 0.0)
         n[d < 0] *= -1.0
-        # nᵀ J_p(p) = nᵀ J_v + nᵀ (J_ω × (p − o_j)) = [n, (p − o_j) × n]ᵀ J_j,
-        # with J_j the (6, 7) world-aligned Jacobian of joint j (zero for the world, j = 0).
-        jac = np.zeros((model.njoints, 6, model.nv))
-        origin = np.zeros((model.njoints, 3))
-        for j in range(1, model.njoints):
-            jac[j] = pin.getJointJacobian(model, data, j, pin.LOCAL_WORLD_ALIGNED)
-            origin[j] = data.oMi[j].translation
+        # nᵀ J_p(p) = nᵀ J_v + nᵀ (J_ω × (p − o_j)) = [n, (p − o_j) × n]ᵀ J_j with J_j the
+        # world-aligned Jacobian of joint j. In pinocchio's WORLD convention (linear part
+        # at the world origin, data.J after computeJointJacobians) the same row is
+        # [n, p × n]ᵀ data.J restricted to the columns of j's support (zero for the world, j = 0).
         ja, jb = self._pair_joints
-        ca_ = np.hstack([n, np.cross(pa - origin[ja], n)])
-        cb_ = np.hstack([n, np.cross(pb - origin[jb], n)])
-        J = np.einsum("kc,kcv->kv", ca_, jac[ja]) - np.einsum("kc,kcv->kv", cb_, jac[jb])
+        rows_a = np.hstack([n, np.cross(pa, n)]) @ data.J
+        rows_b = np.hstack([n, np.cross(pb, n)]) @ data.J
+        J = rows_a * self._support_mask[ja] - rows_b * self._support_mask[jb]
         self._cache_q, self._cache = q.copy(), (d, J)
         return d.copy(), J.copy()
 
