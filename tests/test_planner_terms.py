@@ -192,3 +192,16 @@ def test_repair_moves_a_start_out_of_violated_constraints_and_ipopt_converges():
     assert k == 0 and np.array_equal(y, [0.8, 0.8])
     no_repair = MultiStartSolver(target, [box], [-1, -1], [1, 1], repair_steps=0).solve([inside])[0]
     np.testing.assert_array_equal(no_repair.start, inside)
+
+
+def test_information_density_with_many_actions_equals_numpy_renyi2():
+    """Du = 11 > 8: the log-determinant's products are taken in chunks of 8 factors."""
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-1, 1, (300, 2))
+    U = np.column_stack([np.sin(k * X[:, 0]) + np.cos(X[:, 1]) for k in range(11)]) + 0.05 * rng.normal(size=(300, 11))
+    policy = BGMMPolicy(4, random_state=0).fit(X, U)
+    target = Target([InformationDensity(policy)], dim=2)
+    Q = rng.uniform(-2, 2, (40, 2))
+    np.testing.assert_allclose(target.evaluate(Q), renyi2(policy.condition(Q).moment_matched("epistemic")), atol=1e-10)
+    np.testing.assert_allclose(np.asarray(target.batch_function(40)(Q.T, target.parameters())).ravel(),
+                               target.evaluate(Q), atol=1e-12)

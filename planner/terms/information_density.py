@@ -160,6 +160,19 @@ class InformationDensity(Term):
         def block_sums(m, size, count):  # (count·size, N) -> (count, N): sums of consecutive rows
             return ca.reshape(ca.sum1(ca.reshape(m, size, count * n)), count, n)
 
+        def block_log_sums(m, size, count):  # (count·size, N) -> (count, N): Σ log of consecutive rows
+            # The log of products of at most 8 factors instead of `size` logs (the logs were
+            # most of the cost). Every factor is >= the jitter 1e-9 and far below 1e38 for any
+            # point of a bounded region, so a product of 8 stays inside the double range.
+            blocks = ca.reshape(m, size, count * n)
+            total = 0
+            for start in range(0, size, 8):
+                prod = blocks[start, :]
+                for i in range(start + 1, min(start + 8, size)):
+                    prod = prod * blocks[i, :]
+                total = total + ca.log(prod)
+            return ca.reshape(total, count, n)
+
         y = ca.mtimes(linv, X) - rows(b)
         delta2 = block_sums(y * y, dx, kmax)
         nu_n = rows(nu)
@@ -178,7 +191,7 @@ class InformationDensity(Term):
         ia_rep, ib_rep = np.repeat(ia, du).tolist(), np.repeat(ib, du).tolist()
         denom = scales[ia_rep, :] + scales[ib_rep, :] * rows(lam)
         maha = block_sums(proj * proj / denom, du, n_pairs)
-        logdet = rows(logdet_i) + block_sums(ca.log(denom), du, n_pairs)
+        logdet = rows(logdet_i) + block_log_sums(denom, du, n_pairs)
         lognorm = -0.5 * (du * np.log(2 * np.pi) + logdet + maha)
         mult = rows(ca.DM(np.where(ia == ib, 0.0, np.log(2.0))))
         terms = log_w[ia.tolist(), :] + log_w[ib.tolist(), :] + mult + lognorm
