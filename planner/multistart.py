@@ -109,8 +109,8 @@ class MultiStartSolver:
         opts.update({"ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol), "ipopt.hessian_approximation": hessian,
                      "ipopt.bound_relax_factor": 0.0})
         # The objective's derivatives straight from the vectorised expression of one point
-        # (measured on the Panda target: gradient 0.34 ms, Hessian 2.15 ms; from the SX point
-        # function 0.56 / 2.48 ms; CasADi's default through the MX call: 0.9 / 6.7 ms).
+        # (measured on the Panda target: gradient 0.29 ms, Hessian 1.69 ms; from the SX point
+        # function 0.47 / 2.84 ms; CasADi's default through the MX call: 0.9 / 6.7 ms).
         neg = -target.batch_function(1)(x, p)
         opts["grad_f"] = ca.Function("query_grad_f", [x, p], [neg, ca.gradient(neg, x)], ["x", "p"], ["f", "grad_f_x"])
         if hessian == "exact":
