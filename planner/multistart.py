@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -11,7 +13,7 @@ import casadi as ca
 import numpy as np
 
 from models._validation import as_finite_array
-from models.errors import InvalidInputError
+from models.errors import InvalidInputError, SolverError
 
 from .constraints.base import Constraint
 from .target import Target
@@ -172,8 +174,13 @@ class MultiStartSolver:
             global _FORKED_SOLVER
             _FORKED_SOLVER = self
             try:
-                with multiprocessing.get_context("fork").Pool(n_jobs) as pool:
-                    return pool.starmap(_solve_in_worker, [(x0, p) for x0 in x0s], chunksize=1)
+                with ProcessPoolExecutor(n_jobs, mp_context=multiprocessing.get_context("fork")) as pool:
+                    return list(pool.map(_solve_in_worker, x0s, [p] * len(x0s)))
+            except BrokenProcessPool as exc:
+                raise SolverError(
+                    f"an IPOPT worker process died while solving the {len(x0s)} starts "
+                    f"(n_jobs={n_jobs}); rerun with n_jobs=1 to see the failing start"
+                ) from exc
             finally:
                 _FORKED_SOLVER = None
         return [self._solve_one(x0, p) for x0 in x0s]

@@ -148,7 +148,9 @@ class QueryPlanner:
             and :class:`~planner.multistart.MultiStartSolver`.
         n_jobs: cores to use (default: all this process may run on): threads
             for the q fit's batched target, forked processes for the IPOPT
-            starts. Results do not depend on it.
+            starts. Results do not depend on it; ``n_jobs=1`` keeps every run
+            in this process (e.g. when a numeric constraint holds a resource
+            that must not cross a fork).
     """
 
     def __init__(

@@ -8,7 +8,7 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from models import BGMMPolicy, renyi2
-from models.errors import InvalidInputError, NotFittedError
+from models.errors import InvalidInputError, NotFittedError, SolverError
 from planner.constraints import BoxClearance, ExpressionConstraint, NumericConstraint
 from planner.multistart import MultiStartSolver
 from planner.target import Target
@@ -205,3 +205,20 @@ def test_information_density_with_many_actions_equals_numpy_renyi2():
     np.testing.assert_allclose(target.evaluate(Q), renyi2(policy.condition(Q).moment_matched("epistemic")), atol=1e-10)
     np.testing.assert_allclose(np.asarray(target.batch_function(40)(Q.T, target.parameters())).ravel(),
                                target.evaluate(Q), atol=1e-12)
+
+
+def test_a_worker_that_dies_gives_a_solver_error():
+    """A crash inside a forked IPOPT worker (here: the constraint kills its process) is named, not hung on."""
+    import os
+
+    def fun(x):
+        if os.getpid() != parent:
+            os._exit(3)
+        return [x @ x]
+
+    parent = os.getpid()
+    target = Target([ExpressionTerm(lambda x: -ca.sumsqr(x))], dim=2)
+    numeric = NumericConstraint(2, 1, 0.5, np.inf, fun=fun, jac=lambda x: [2 * x])
+    solver = MultiStartSolver(target, [numeric], [-2, -2], [2, 2], repair_steps=0)
+    with pytest.raises(SolverError, match="worker process died"):
+        solver.solve(np.array([[1.0, 1.0], [-1.0, 1.0]]), n_jobs=2)
