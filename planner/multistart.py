@@ -111,15 +111,15 @@ class MultiStartSolver:
         opts.update({"ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol), "ipopt.hessian_approximation": hessian,
                      "ipopt.bound_relax_factor": 0.0})
         # The objective's derivatives straight from the vectorised expression of one point
-        # (measured on the Panda target: gradient 0.29 ms, Hessian 1.69 ms; from the SX point
-        # function 0.47 / 2.84 ms; CasADi's default through the MX call: 0.9 / 6.7 ms).
+        # (measured on the Panda target: value 0.14 ms, gradient 0.29 ms, Hessian 1.69 ms; from
+        # the SX point function 0.30 / 0.47 / 2.84 ms; CasADi's default derivatives through the
+        # MX call of it: 0.9 / 6.7 ms).
         neg = -target.batch_function(1)(x, p)
         opts["grad_f"] = ca.Function("query_grad_f", [x, p], [neg, ca.gradient(neg, x)], ["x", "p"], ["f", "grad_f_x"])
         if hessian == "exact":
             opts["hess_lag"] = self._lagrangian_hessian(x, p, g, neg)
         opts.update(options or {})
-        f = -target.function(x, p)
-        self._solver = ca.nlpsol("query", "ipopt", {"x": x, "p": p, "f": f, "g": g}, opts)
+        self._solver = ca.nlpsol("query", "ipopt", {"x": x, "p": p, "f": neg, "g": g}, opts)
         self._g = ca.Function("g", [x], [g])
         self._g_and_jac = ca.Function("g_and_jac", [x], [g, ca.jacobian(g, x)])
         if not isinstance(repair_steps, (int, np.integer)) or repair_steps < 0:
