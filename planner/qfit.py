@@ -67,9 +67,9 @@ shared 2-core machine):
 * Panda (D = 7, K = 10, N = 8, 20 policy components, a 50k-instruction
   target): with the vectorised ``batch_log_target`` on 2 threads one
   objective-and-gradient call takes ≈ 7 ms; 30 + 30 L-BFGS-B iterations
-  take 0.8 s (``bench/bench_qfit.py``: 0.73 s, against 0.99 s on one thread
-  and 1.78 s for the point function mapped over the draws and expanded, whose
-  construction takes 12.6 s against 2.4 s) and reach KL -18.7 (IPOPT's limited-memory mode: -15.7 in
+  take 0.8 s (``bench/bench_qfit.py``: 0.67 s, against 0.89 s on one thread
+  and 1.82 s for the point function mapped over the draws and expanded, whose
+  construction takes 12.1 s against 2.4 s) and reach KL -18.7 (IPOPT's limited-memory mode: -15.7 in
   2.9 s; 100 + 100 L-BFGS-B iterations: -20.3). The exact Hessian would cost
   ≈ 4 ms per draw. Hence the budget :data:`DEFAULT_MAX_ITER` and warm
   starts (the optimisation continues across active-learning iterations).
