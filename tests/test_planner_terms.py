@@ -222,3 +222,15 @@ def test_a_worker_that_dies_gives_a_solver_error():
     solver = MultiStartSolver(target, [numeric], [-2, -2], [2, 2], repair_steps=0)
     with pytest.raises(SolverError, match="worker process died"):
         solver.solve(np.array([[1.0, 1.0], [-1.0, 1.0]]), n_jobs=2)
+
+
+def test_bad_parallel_and_repair_options_are_named():
+    from planner.query import QueryPlanner
+
+    target_terms = [ExpressionTerm(lambda x: -ca.sumsqr(x))]
+    with pytest.raises(InvalidInputError, match="n_jobs"):
+        QueryPlanner(target_terms, [], [-1, -1], [1, 1], n_components=1, n_draws=3, n_jobs=0)
+    with pytest.raises(InvalidInputError, match="repair_steps"):
+        MultiStartSolver(Target(target_terms, dim=2), [], [-1, -1], [1, 1], repair_steps=-1)
+    with pytest.raises(InvalidInputError, match="repair_steps"):
+        MultiStartSolver(Target(target_terms, dim=2), [], [-1, -1], [1, 1], repair_steps=2.5)
