@@ -21,17 +21,6 @@ from robot.panda.rollout import rollout, scene_for, success_rate  # noqa: E402
 from robot.panda.scene import build_scene, contacts, set_configuration  # noqa: E402
 from robot.panda.teacher import choose_side, pre_insertion_point  # noqa: E402
 from robot.panda.world import PandaWorld, render_queries  # noqa: E402
-from robot.tasks import load_task  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def task():
-    return load_task("panda")
-
-
-@pytest.fixture(scope="module")
-def panda():
-    return load_panda()
 
 
 @pytest.fixture(scope="module")

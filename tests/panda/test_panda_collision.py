@@ -6,19 +6,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from robot.panda import CollisionCallback, CollisionWorld, frame_pose, load_panda
+from robot.panda import CollisionCallback, CollisionWorld, frame_pose
 from robot.panda.collision import CUP, srdf_disabled_pairs
-from robot.tasks import load_task
-
-
-@pytest.fixture(scope="module")
-def panda():
-    return load_panda()
-
-
-@pytest.fixture(scope="module")
-def task():
-    return load_task("panda")
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,6 @@ import pytest
 
 from models.errors import TaskError
 from robot.panda import HAND_FRAME, CollisionCallback, CollisionWorld, load_panda, solve_cup_ik, symbolic_fk, tilt
-from robot.tasks import load_task
 from robot.tasks.panda import SIDES, PandaTask
 
 
@@ -23,13 +22,8 @@ def raw() -> dict:
 
 
 @pytest.fixture(scope="module")
-def task():
-    return load_task("panda")
-
-
-@pytest.fixture(scope="module")
-def world(task):
-    return CollisionWorld(load_panda(), task)
+def world(task, panda):
+    return CollisionWorld(panda, task)
 
 
 def test_loader_builds_the_task(task):

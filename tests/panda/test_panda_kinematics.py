@@ -11,11 +11,6 @@ from models.errors import InvalidInputError
 from robot.panda import HAND_FRAME, frame_pose, load_panda, symbolic_fk, tilt, tilt_versine
 
 
-@pytest.fixture(scope="module")
-def panda():
-    return load_panda()
-
-
 def _random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.stack([pin.exp3(rng.normal(size=3) * 1.2) for _ in range(n)])
 

@@ -5,22 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot.panda import CollisionWorld, frame_pose, load_panda
+from robot.panda import CollisionWorld, frame_pose
 from robot.panda.collision import CUP
 from robot.panda.scene import build_scene, contacts, render_configurations, set_configuration
-from robot.tasks import load_task
 
 mujoco = pytest.importorskip("mujoco")
-
-
-@pytest.fixture(scope="module")
-def panda():
-    return load_panda()
-
-
-@pytest.fixture(scope="module")
-def task():
-    return load_task("panda")
 
 
 @pytest.fixture(scope="module")
