@@ -84,7 +84,6 @@ def fit_policy(policy: BGMMPolicy, demos) -> float:
 
 def build_planner(task, world, policy):
     """``(problem, planner, build_problem seconds, construction seconds)`` as the loop builds them."""
-    d = DEFAULTS[task.kind]
     t0 = time.perf_counter()
     problem = build_problem(task, policy, world=world)
     t_problem = time.perf_counter() - t0

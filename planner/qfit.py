@@ -557,11 +557,11 @@ class ReverseKLFit:
         rng = np.random.default_rng(self.seed)
         #: Fixed draws ε, shape (K, D, N).
         self._eps = _moment_matched_draws(rng, self.n_components, self.dim, self.n_draws)
-        self._build(log_target, float(tol))
+        self._build(log_target)
         self.construction_seconds = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ build
-    def _build(self, log_target: ca.Function, tol: float) -> None:
+    def _build(self, log_target: ca.Function) -> None:
         layout = self._layout
         k, n = self.n_components, self.n_draws
         terms = _build_mixture_terms(layout, self._eps)
@@ -587,19 +587,12 @@ class ReverseKLFit:
 
         ws = (ca.SX if expand else ca.MX).sym("w", layout.n_w)
         ps = (ca.SX if expand else ca.MX).sym("p", self.n_params)
-        nlp = {"x": ws, "p": ps, "f": kl_fn(ws, ps)}
-        opts: dict[str, Any] = {
-            "ipopt.print_level": 0,
-            "print_time": False,
-            "ipopt.sb": "yes",
-            "ipopt.tol": tol,
-            "ipopt.hessian_approximation": self.hessian,
-            "ipopt.max_iter": self.max_iter,
-        }
+        kl_sym = kl_fn(ws, ps)
         self.chain_rule_hessian = False
+        hess_lag = None
         if self.hessian == "exact":
             try:
-                opts["hess_lag"] = _chain_rule_hessian(terms, log_target, layout, k * n, self.n_params)
+                hess_lag = _chain_rule_hessian(terms, log_target, layout, k * n, self.n_params)
                 self.chain_rule_hessian = True
             except RuntimeError as exc:  # no second derivatives, e.g. a Callback inside
                 if not self._auto_hessian:
@@ -607,20 +600,27 @@ class ReverseKLFit:
                         "hessian='exact' needs the second derivatives of log_target, which CasADi "
                         f"cannot form ({str(exc).splitlines()[0]}); use hessian='limited-memory'"
                     ) from exc
-                self.hessian = opts["ipopt.hessian_approximation"] = "limited-memory"
-                self.max_iter = opts["ipopt.max_iter"] = (
-                    self.max_iter if self._max_iter_given else DEFAULT_MAX_ITER["limited-memory"]
-                )
-        if self.hessian == "limited-memory":  # (also after the fallback above)
+                self.hessian = "limited-memory"
+                if not self._max_iter_given:
+                    self.max_iter = DEFAULT_MAX_ITER["limited-memory"]
+        if self.hessian == "exact":
+            opts: dict[str, Any] = {
+                "ipopt.print_level": 0,
+                "print_time": False,
+                "ipopt.sb": "yes",
+                "ipopt.tol": self.tol,
+                "ipopt.max_iter": self.max_iter,
+                "hess_lag": hess_lag,
+            }
+            self._solver = ca.nlpsol("qfit", "ipopt", {"x": ws, "p": ps, "f": kl_sym}, opts)
+            self._fg = None
+        else:
             # scipy's L-BFGS-B on the objective and its gradient in one call:
-            # measured on the Panda target (K = 10, N = 8), 30 + 30 iterations
-            # take 1.2 s and reach KL -18.7, where IPOPT's limited-memory mode
-            # takes 2.9 s to reach -15.7 (it calls the gradient twice per iteration).
-            kl_sym = kl_fn(ws, ps)
+            # measured on the Panda target (K = 10, N = 8, one thread), 30 + 30
+            # iterations take 1.2 s and reach KL -18.7, where IPOPT's limited-memory
+            # mode takes 2.9 s to reach -15.7 (it calls the gradient twice per iteration).
             self._fg = ca.Function("qfit_kl_grad", [ws, ps], [kl_sym, ca.gradient(kl_sym, ws)])
             self._solver = None
-        else:
-            self._solver = ca.nlpsol("qfit", "ipopt", nlp, opts)
 
         # Bounds on the log-diagonal of every Cholesky factor.
         self._log_std_lb = math.log(self.min_std)
