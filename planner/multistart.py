@@ -200,10 +200,10 @@ class MultiStartSolver:
 
         until no row is violated or ``max_steps`` (default :attr:`repair_steps`).
         The end point is kept only if its total violation is smaller than the
-        start's. Measured on the Panda (starts at q means, 1-1.8 m deep in the
-        table or the box): 6-9 steps make 9 of 10 feasible, ~25 ms each, and IPOPT
-        then needs 440 iterations for the 10 starts instead of 556, most of them
-        spent in tiny steps through the penetrations otherwise.
+        start's. Measured on the Panda (10 starts at q means, 1-1.8 m deep in the
+        table or the box): nine become feasible in 6-9 steps, one in the 30 allowed,
+        ~25 ms per start in all; IPOPT then needs 440 iterations for the 10 starts
+        instead of 556, which it otherwise spent in tiny steps through the penetrations.
         """
         x = np.clip(np.asarray(x0, dtype=float), self.low, self.high)
         max_steps = self.repair_steps if max_steps is None else int(max_steps)
