@@ -1,0 +1,355 @@
+"""The reverse-KL fit of ``q(x)``: the NLP built once, solved in two phases per fit (see :mod:`planner.qfit`)."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from models.entropy import renyi2
+from models.errors import InvalidInputError, SolverError
+from models.mixtures import GaussianMixture
+
+from .checks import check_box, check_init, check_p, validate_batch, validate_target
+from .draws import moment_matched_draws
+from .layout import LOGIT_RANGE, Layout
+from .objective import chain_rule_hessian, mixture_terms
+from .result import QFitResult
+from .solvers import ipopt_phase, lbfgsb_phase
+
+__all__ = ["AUTO_EXACT_MAX_DIM", "DEFAULT_MAX_ITER", "ReverseKLFit"]
+
+#: Iterations per phase when ``max_iter=None``. Exact-Hessian (IPOPT) solves
+#: converge well within the limit; L-BFGS-B ones are budgeted (about 13 ms
+#: per iteration for the 7-D Panda target, see the module docstring).
+DEFAULT_MAX_ITER: dict[str, int] = {"exact": 200, "limited-memory": 30}
+
+#: ``hessian="auto"`` uses the exact Hessian for ``dim <= AUTO_EXACT_MAX_DIM``.
+AUTO_EXACT_MAX_DIM: int = 4
+
+
+class ReverseKLFit:
+    """Reverse-KL Gaussian-mixture fit of an unnormalised log target (math.md §7).
+
+    The NLP (objective above, variables ``w = [μ, chol, logits]``, parameter
+    ``p``) and its IPOPT solver are built once here; :meth:`fit` only solves.
+
+    Args:
+        log_target: ``f(x (dim,), p (n_params,)) -> log p̃(x; p)`` (scalar), or
+            ``f(x) -> scalar`` when there are no parameters. It is mapped over
+            the K·N draws and the NLP expanded to SX (a ``casadi.Callback``
+            inside works too, with its own derivatives or finite differences;
+            use ``hessian="limited-memory"`` for it).
+        dim: Dimension D of ``x``.
+        n_components: Number K of mixture components (≥ 1).
+        n_draws: Number N of fixed draws per component (≥ 1; ``N > D`` for
+            the standardisation of :func:`~planner.qfit.draws.moment_matched_draws`).
+        seed: Seeds the draws ``ε`` (see :attr:`draws`) and the default
+            initialisation; the same seed gives identical fits.
+        n_params: Length of ``p``; inferred from ``log_target`` when ``None``
+            (and checked against it otherwise).
+        bounds: Optional box ``(low (D,), high (D,))``: means stay inside it,
+            stds stay below its largest side, and it is the default
+            initialisation region.
+        min_std: Lower bound on every Cholesky diagonal entry ``L_m,ii``.
+        max_iter: IPOPT iteration limit per phase; ``None`` for
+            :data:`DEFAULT_MAX_ITER` of the Hessian mode.
+        hessian: ``"exact"``, ``"limited-memory"`` or ``"auto"`` (exact for
+            ``dim <= AUTO_EXACT_MAX_DIM``).
+        free_weights: Run the second (free-weights) phase.
+        tol: IPOPT tolerance.
+        batch_log_target: Optional ``F(X (dim, K·N), p) -> (1, K·N)``, the same
+            target at every column (e.g. :meth:`planner.target.Target.batch_function`).
+            When given, the objective and its gradient evaluate it — one
+            vectorised MX graph instead of K·N copies of the point function
+            (the exact Hessian still comes from ``log_target``, see
+            :func:`~planner.qfit.objective.chain_rule_hessian`).
+
+    Attributes:
+        hessian: The resolved Hessian mode (``"auto"`` replaced).
+        max_iter: The resolved iteration limit per phase.
+        construction_seconds: Wall time of building the NLP and solver.
+
+    Raises:
+        InvalidInputError: On a malformed argument.
+    """
+
+    def __init__(
+        self,
+        log_target: ca.Function,
+        dim: int,
+        n_components: int = 6,
+        n_draws: int = 16,
+        seed: int = 0,
+        n_params: int | None = None,
+        bounds: tuple[np.ndarray, np.ndarray] | None = None,
+        min_std: float = 1e-3,
+        max_iter: int | None = None,
+        hessian: str = "auto",
+        free_weights: bool = True,
+        tol: float = 1e-6,
+        batch_log_target: ca.Function | None = None,
+    ) -> None:
+        t0 = time.perf_counter()
+        if not isinstance(dim, (int, np.integer)) or dim < 1:
+            raise InvalidInputError(f"dim must be a positive integer, got {dim!r}")
+        if not isinstance(n_components, (int, np.integer)) or n_components < 1:
+            raise InvalidInputError(f"n_components must be an integer >= 1, got {n_components!r}")
+        if not isinstance(n_draws, (int, np.integer)) or n_draws < 1:
+            raise InvalidInputError(f"n_draws must be an integer >= 1, got {n_draws!r}")
+        if not (np.isfinite(min_std) and min_std > 0):
+            raise InvalidInputError(f"min_std must be a positive finite number, got {min_std!r}")
+        if max_iter is not None and (not isinstance(max_iter, (int, np.integer)) or max_iter < 1):
+            raise InvalidInputError(f"max_iter must be an integer >= 1 or None, got {max_iter!r}")
+        if not (np.isfinite(tol) and tol > 0):
+            raise InvalidInputError(f"tol must be a positive finite number, got {tol!r}")
+        if hessian not in ("exact", "limited-memory", "auto"):
+            raise InvalidInputError(
+                f"hessian must be 'exact', 'limited-memory' or 'auto', got {hessian!r}"
+            )
+        self.dim = int(dim)
+        self.n_components = int(n_components)
+        self.n_draws = int(n_draws)
+        self.seed = int(seed)
+        self.n_params = validate_target(log_target, self.dim, n_params)
+        self._batch = validate_batch(batch_log_target, self.dim, self.n_components * self.n_draws, self.n_params)
+        self.min_std = float(min_std)
+        self.free_weights = bool(free_weights)
+        self.tol = float(tol)
+        self._auto_hessian = hessian == "auto"
+        self._max_iter_given = max_iter is not None
+        if hessian == "auto":
+            hessian = "exact" if self.dim <= AUTO_EXACT_MAX_DIM else "limited-memory"
+        self.hessian = hessian
+        if max_iter is None:
+            max_iter = DEFAULT_MAX_ITER[hessian]
+        self.max_iter = int(max_iter)
+        self.bounds = check_box(bounds, "bounds", self.dim) if bounds is not None else None
+
+        self._layout = Layout(self.dim, self.n_components)
+        rng = np.random.default_rng(self.seed)
+        #: Fixed draws ε, shape (K, D, N).
+        self._eps = moment_matched_draws(rng, self.n_components, self.dim, self.n_draws)
+        self._build(log_target)
+        self.construction_seconds = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ build
+    def _build(self, log_target: ca.Function) -> None:
+        layout = self._layout
+        k, n = self.n_components, self.n_draws
+        terms = mixture_terms(layout, self._eps)
+        w = ca.MX.sym("w", layout.n_w)
+        p = ca.MX.sym("p", self.n_params)
+        x_all, coef, elogq = terms(w)
+        if self._batch is not None:
+            f_vals = self._batch(x_all, p)
+        else:
+            fmap = log_target.map(k * n)
+            f_vals = fmap(x_all, p) if log_target.n_in() == 2 else fmap(x_all)
+        kl = elogq - ca.dot(coef, f_vals)
+        kl_fn = ca.Function("qfit_kl", [w, p], [kl], ["w", "p"], ["kl"])
+        expand = False
+        if self._batch is None:
+            try:
+                kl_fn = kl_fn.expand()
+                expand = True
+            except RuntimeError:
+                pass  # e.g. a Callback inside: keep the MX graph.
+        self.expanded = expand
+        self._kl_fn = kl_fn
+
+        ws = (ca.SX if expand else ca.MX).sym("w", layout.n_w)
+        ps = (ca.SX if expand else ca.MX).sym("p", self.n_params)
+        kl_sym = kl_fn(ws, ps)
+        self.chain_rule_hessian = False
+        hess_lag = None
+        if self.hessian == "exact":
+            try:
+                hess_lag = chain_rule_hessian(terms, log_target, layout, k * n, self.n_params)
+                self.chain_rule_hessian = True
+            except RuntimeError as exc:  # no second derivatives, e.g. a Callback inside
+                if not self._auto_hessian:
+                    raise InvalidInputError(
+                        "hessian='exact' needs the second derivatives of log_target, which CasADi "
+                        f"cannot form ({str(exc).splitlines()[0]}); use hessian='limited-memory'"
+                    ) from exc
+                self.hessian = "limited-memory"
+                if not self._max_iter_given:
+                    self.max_iter = DEFAULT_MAX_ITER["limited-memory"]
+        if self.hessian == "exact":
+            opts: dict[str, Any] = {
+                "ipopt.print_level": 0,
+                "print_time": False,
+                "ipopt.sb": "yes",
+                "ipopt.tol": self.tol,
+                "ipopt.max_iter": self.max_iter,
+                "hess_lag": hess_lag,
+            }
+            self._solver = ca.nlpsol("qfit", "ipopt", {"x": ws, "p": ps, "f": kl_sym}, opts)
+            self._fg = None
+        else:
+            # scipy's L-BFGS-B on the objective and its gradient in one call:
+            # measured on the Panda target (K = 10, N = 8, one thread), 30 + 30
+            # iterations take 1.2 s and reach KL -18.7, where IPOPT's limited-memory
+            # mode takes 2.9 s to reach -15.7 (it calls the gradient twice per iteration).
+            self._fg = ca.Function("qfit_kl_grad", [ws, ps], [kl_sym, ca.gradient(kl_sym, ws)])
+            self._solver = None
+
+        # Bounds on the log-diagonal of every Cholesky factor.
+        self._log_std_lb = math.log(self.min_std)
+        self._log_std_ub = (
+            math.log(float(np.max(self.bounds[1] - self.bounds[0])))
+            if self.bounds is not None
+            else math.inf
+        )
+
+    # ------------------------------------------------------------- utilities
+    @property
+    def draws(self) -> np.ndarray:
+        """The fixed draws ε (standardised per component), shape ``(K, N, D)`` (a copy)."""
+        return np.transpose(self._eps, (0, 2, 1)).copy()
+
+    def kl_estimate(self, q: GaussianMixture, p_value: np.ndarray) -> float:
+        """The objective ``Σ_m π_m (1/N) Σ_n [log q(x_mn) - f(x_mn, p)]`` at ``q``.
+
+        ``x_mn = μ_m + chol(Σ_m) ε_mn`` with the fixed draws :attr:`draws`.
+        """
+        w = self._layout.pack(check_init(q, self.n_components, self.dim))
+        return float(self._kl_fn(w, check_p(p_value, self.n_params)))
+
+    def init_from_bounds(
+        self, low: np.ndarray, high: np.ndarray, rng: np.random.Generator
+    ) -> GaussianMixture:
+        """Spread K equal-weight components over the box ``[low, high]``.
+
+        Means: a Latin hypercube (one mean per stratum of every axis, at a
+        random position inside it). Covariances: diagonal with std
+        ``(high - low) / (2 K^(1/D))`` per axis (clipped below by ``min_std``).
+        """
+        low, high = check_box((low, high), "init box", self.dim)
+        k, d = self.n_components, self.dim
+        strata = np.stack([rng.permutation(k) for _ in range(d)], axis=1)
+        unit = (strata + rng.uniform(0.0, 1.0, size=(k, d))) / k
+        means = low + unit * (high - low)
+        std = np.maximum((high - low) / (2.0 * k ** (1.0 / d)), self.min_std)
+        covariances = np.tile(np.diag(std**2), (k, 1, 1))
+        return GaussianMixture(
+            weights=np.full(k, 1.0 / k), means=means, covariances=covariances
+        )
+
+    # ------------------------------------------------------------------ solve
+    def _clip(self, w: np.ndarray) -> np.ndarray:
+        """Project natural parameters into the box and the std bounds."""
+        layout, k, d = self._layout, self.n_components, self.dim
+        w = w.copy()
+        if self.bounds is not None:
+            low, high = self.bounds
+            w[layout.means] = np.clip(w[layout.means], np.tile(low, k), np.tile(high, k))
+        chol = w[layout.chol].reshape(k, layout.tri)
+        chol[:, :d] = np.clip(chol[:, :d], self._log_std_lb, self._log_std_ub)
+        w[layout.chol] = chol.reshape(-1)
+        return w
+
+    def _natural_bounds(self, logits0: np.ndarray, freeze: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on the natural parameters ``w`` for one solve."""
+        layout, k, d = self._layout, self.n_components, self.dim
+        lbx = np.full(layout.n_w, -np.inf)
+        ubx = np.full(layout.n_w, np.inf)
+        if self.bounds is not None:
+            lbx[layout.means] = np.tile(self.bounds[0], k)
+            ubx[layout.means] = np.tile(self.bounds[1], k)
+        chol_lb = np.full((k, layout.tri), -np.inf)
+        chol_ub = np.full((k, layout.tri), np.inf)
+        chol_lb[:, :d] = self._log_std_lb
+        chol_ub[:, :d] = self._log_std_ub
+        lbx[layout.chol] = chol_lb.reshape(-1)
+        ubx[layout.chol] = chol_ub.reshape(-1)
+        sl = layout.logits
+        if freeze:
+            lbx[sl] = ubx[sl] = logits0
+        else:
+            # Softmax is shift-invariant: pin the largest logit, bound the rest.
+            ref = int(np.argmax(logits0))
+            top = logits0[ref]
+            lbx[sl], ubx[sl] = top - LOGIT_RANGE, top + LOGIT_RANGE
+            lbx[sl.start + ref] = ubx[sl.start + ref] = top
+        return lbx, ubx
+
+    def _solve_phase(
+        self, w0: np.ndarray, p: np.ndarray, kl0: float, freeze: bool
+    ) -> tuple[np.ndarray, float, int, str]:
+        """One solve (IPOPT or L-BFGS-B) from ``w0``; returns ``(w, kl, iterations, status)``.
+
+        Keeps the start point if the solve ends above it.
+        """
+        lbx, ubx = self._natural_bounds(w0[self._layout.logits], freeze)
+        phase = "frozen" if freeze else "free"
+        if self._solver is None:
+            w, iters, status = lbfgsb_phase(self._fg, w0, p, lbx, ubx, phase, self.max_iter, self.tol)
+        else:
+            w, iters, status = ipopt_phase(self._solver, w0, p, lbx, ubx, phase)
+        # Re-evaluate at the projected point so that ``kl`` is exactly the
+        # objective of the returned mixture.
+        w = self._clip(w)
+        kl = float(self._kl_fn(w, p))
+        if not math.isfinite(kl):
+            raise SolverError(
+                f"the objective is not finite at IPOPT's solution (status '{status}')"
+            )
+        if kl > kl0:
+            return w0, kl0, iters, status
+        return w, kl, iters, status
+
+    def fit(self, p_value: np.ndarray, init: GaussianMixture | None = None) -> QFitResult:
+        """Fit q to ``p̃(·; p_value)``.
+
+        Args:
+            p_value: The target's parameters, shape ``(n_params,)``.
+            init: Starting mixture (warm start: the previous result's ``q``).
+                Its weights are the frozen weights of phase 1. When ``None``,
+                :meth:`init_from_bounds` on ``bounds`` with ``seed``.
+
+        Returns:
+            The fit; see :class:`QFitResult`.
+
+        Raises:
+            InvalidInputError: Bad ``p_value`` or ``init``, or neither ``init``
+                nor ``bounds``.
+            SolverError: IPOPT ended with a status outside
+                :data:`~planner.qfit.solvers.ACCEPTABLE_STATUSES` or a non-finite objective.
+        """
+        t0 = time.perf_counter()
+        p = check_p(p_value, self.n_params)
+        if init is None:
+            if self.bounds is None:
+                raise InvalidInputError("fit needs init when the fitter has no bounds")
+            init = self.init_from_bounds(*self.bounds, np.random.default_rng(self.seed))
+        w = self._layout.pack(check_init(init, self.n_components, self.dim))
+        w = self._clip(w)
+        kl = float(self._kl_fn(w, p))
+        if not math.isfinite(kl):
+            raise InvalidInputError(
+                f"the objective is not finite at init ({kl}); is log_target finite there?"
+            )
+        history = [kl]
+        iterations = 0
+        statuses = []
+        phases = [True, False] if self.free_weights else [True]
+        for freeze in phases:
+            w, kl, iters, status = self._solve_phase(w, p, kl, freeze)
+            history.append(kl)
+            iterations += iters
+            statuses.append(status)
+        q = self._layout.mixture(w)
+        return QFitResult(
+            q=q,
+            kl=kl,
+            kl_history=tuple(history),
+            entropy=float(renyi2(q)),
+            iterations=iterations,
+            status="; ".join(statuses),
+            seconds=time.perf_counter() - t0,
+        )
