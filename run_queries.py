@@ -44,16 +44,10 @@ def write_json_atomic(path: Path, obj) -> None:
 
 
 def make_world(task, seed: int):
-    """The simulated world of a task kind."""
-    if task.kind == "point2d":
-        from robot.point2d.world import Point2DWorld
+    """The simulated world of a task kind (:func:`robot.registry.make_world`)."""
+    from robot.registry import make_world as registry_make_world
 
-        return Point2DWorld(task, seed=seed)
-    if task.kind == "panda":
-        from robot.panda.world import PandaWorld
-
-        return PandaWorld(task, seed=seed)
-    raise ValueError(f"no simulated world for task kind {task.kind!r}")
+    return registry_make_world(task, seed=seed)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -204,41 +198,11 @@ def main(argv=None) -> int:
 
 
 def _figures(task, learners: dict, summary: dict, out: Path) -> list[Path]:
-    import numpy as np
-
+    """The task kind's own figures (:func:`robot.registry.task_figures`), then the entropy curves of a multi-round run."""
     from planner import figures
+    from robot.registry import task_figures
 
-    paths = []
-    if task.kind == "point2d":
-        (strategy, seed), learner = next(iter(learners.items()))
-        n_init = len(learner.world.initial_starts())
-        paths.append(figures.uncertainty_maps(learner.policy, task, learner.demonstrations, out / "uncertainty_maps.png"))
-        paths.append(
-            figures.target_map(
-                learner.planner.target, learner.results[-1].q, task, out / "target_q.png",
-                queries=[q.x for q in learner.results[-1].queries],
-            )
-        )
-        starts = learner.world.held_out_starts()[:6]
-        policies = {"after (PoE)": (learner.poe, learner.demonstrations)}
-        if learner.demonstrated_from:
-            from models.bgmm import BGMMPolicy
-            from models.poe import ProductOfExperts
-
-            initial = learner.demonstrations[:n_init]
-            before = BGMMPolicy(learner.policy.n_components, random_state=learner.seed).fit(
-                np.concatenate([dm.states for dm in initial]), np.concatenate([dm.actions for dm in initial])
-            )
-            policies = {"before (PoE)": (ProductOfExperts(before, learner.tracker), initial)} | policies
-        paths.append(
-            figures.rollout_figure(
-                learner.world, policies, starts, out / "rollouts.png", queries=learner.demonstrated_from,
-            )
-        )
-    elif task.kind == "panda":
-        from robot.panda.world import render_queries
-
-        paths.extend(render_queries(learners, out))
+    paths = task_figures(task.kind, learners, out)
     if any(len(run["history"]) > 1 for run in summary["runs"]):
         hist: dict[str, list] = {}
         for run in summary["runs"]:

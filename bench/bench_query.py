@@ -51,8 +51,9 @@ from scipy.optimize import minimize  # noqa: E402
 
 from models import BGMMPolicy  # noqa: E402
 from models.errors import ActiveBGMMError  # noqa: E402
-from planner.problems import DEFAULTS, build_problem, planner_defaults  # noqa: E402
 from planner.query import QueryPlanner  # noqa: E402
+from robot.registry import DEFAULTS, build_problem, planner_defaults  # noqa: E402
+from robot.registry import make_world as registry_make_world  # noqa: E402
 from robot.tasks import load_task  # noqa: E402
 
 __all__ = ["main"]
@@ -67,13 +68,7 @@ TARGETS = {
 
 
 def make_world(task):
-    if task.kind == "point2d":
-        from robot.point2d.world import Point2DWorld
-
-        return Point2DWorld(task, seed=SEED)
-    from robot.panda.world import PandaWorld
-
-    return PandaWorld(task, seed=SEED)
+    return registry_make_world(task, seed=SEED)
 
 
 def fit_policy(policy: BGMMPolicy, demos) -> float:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Callable, Protocol
+from typing import Callable, Mapping, Protocol
 
 import numpy as np
 
@@ -13,7 +13,7 @@ from models.entropy import renyi2
 from models.errors import ActiveBGMMError, InvalidInputError
 from models.poe import LinearTracker, ProductOfExperts
 
-from .problems import DEFAULTS, build_problem, planner_defaults
+from .problems import Problem, planner_kwargs
 from .query import QueryPlanner, QueryResult
 
 __all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES"]
@@ -22,9 +22,21 @@ STRATEGIES = ("active", "random")
 
 
 class World(Protocol):
-    """What the loop needs from a simulated task (see ``robot.point2d.world``)."""
+    """What the loop needs from a simulated task (e.g. ``robot.point2d.world.Point2DWorld``).
+
+    Attributes:
+        task: the task description.
+        defaults: the task kind's settings: ``n_components`` (BGMM),
+            ``q_components``, ``n_draws``, ``qfit_max_iter``, ``extra_starts`` and
+            ``solver_options`` (the planner's, see :func:`planner.problems.planner_kwargs`).
+    """
 
     task: object
+    defaults: Mapping
+
+    def query_problem(self, policy: BGMMPolicy, **options) -> Problem:
+        """The task's query problem for ``policy`` (``options``: e.g. ``beta``)."""
+        ...
 
     def initial_starts(self) -> np.ndarray: ...
 
@@ -78,11 +90,12 @@ class ActiveLearner:
             random feasible start; ``q`` is still fitted, to monitor ``H2(q)``).
         seed: seeds the BGMM, the planner and the random strategy.
         n_components, q_components, n_draws: BGMM components, components of
-            ``q`` and draws per component (default: :data:`planner.problems.DEFAULTS`).
+            ``q`` and draws per component (default: ``world.defaults``).
         n_queries: queries returned per round (the first is demonstrated; the
             others are fallbacks when the teacher cannot serve it).
-        problem_options: passed to :func:`planner.problems.build_problem` (e.g. ``beta``).
-        planner_options: passed to :class:`planner.query.QueryPlanner`.
+        problem_options: passed to ``world.query_problem`` (e.g. ``beta``).
+        planner_options: passed to :class:`planner.query.QueryPlanner`, over
+            the world's defaults (:func:`planner.problems.planner_kwargs`).
     """
 
     def __init__(
@@ -101,9 +114,7 @@ class ActiveLearner:
     ):
         if strategy not in STRATEGIES:
             raise InvalidInputError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
-        kind = getattr(world.task, "kind", "")
-        kind = kind if kind in DEFAULTS else "point2d"
-        defaults = DEFAULTS[kind]
+        defaults = world.defaults
         n_components = n_components or defaults["n_components"]
         q_components = q_components or defaults["q_components"]
         n_draws = n_draws or defaults["n_draws"]
@@ -115,8 +126,8 @@ class ActiveLearner:
         self.policy = BGMMPolicy(n_components, random_state=self.seed, **(policy_options or {}))
         self.demonstrations = [world.demonstrate(s) for s in world.initial_starts()]
         self._fit()
-        problem = build_problem(world.task, self.policy, world=world, **(problem_options or {}))
-        opts = planner_defaults(kind)
+        problem = world.query_problem(self.policy, **(problem_options or {}))
+        opts = planner_kwargs(defaults)
         opts.update({"n_components": q_components, "n_draws": n_draws, "seed": self.seed,
                      "feasibility": problem.feasibility})
         opts.update(planner_options or {})

@@ -16,6 +16,7 @@ from scipy.spatial import cKDTree
 from models.errors import InvalidInputError, TaskError
 from robot.tasks import Point2DTask, load_task
 from robot.tasks import loader
+from robot.point2d.held_out import held_out_starts
 from robot.tasks.point2d import Rectangle
 
 BUILTIN_2D = ["reach2d", "reach2d_corridor"]
@@ -332,16 +333,16 @@ def test_sample_free_is_uniform_on_the_free_set(name):
 @pytest.mark.parametrize("name", BUILTIN_2D)
 def test_held_out_starts_fixed_and_feasible(name):
     task = load_task(name)
-    S = task.held_out_starts()
+    S = held_out_starts(task)
     assert S.shape == (task.held_out.n, 2) and len(S) >= 50
     assert not S.flags.writeable
-    np.testing.assert_array_equal(S, load_task(name).held_out_starts(50, 0))
+    np.testing.assert_array_equal(S, held_out_starts(load_task(name), 50, 0))
     assert np.all(task.is_free(S, task.teacher.margin))
     assert np.all(task.distance_to_goal(S) > task.held_out.min_goal_distance)
     assert len(np.unique(S, axis=0)) == len(S)
-    other = task.held_out_starts(seed=1)
+    other = held_out_starts(task, seed=1)
     assert not np.array_equal(other, S)
-    assert task.held_out_starts(n=80).shape == (80, 2)
+    assert held_out_starts(task, n=80).shape == (80, 2)
 
 
 @pytest.mark.parametrize("name", BUILTIN_2D)

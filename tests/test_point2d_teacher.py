@@ -17,6 +17,7 @@ from robot.point2d import (
     POINT_RADIUS,
     PointTeacher,
     VisibilityPlanner,
+    held_out_starts,
     build_scene,
     rollout,
     scene_for,
@@ -194,7 +195,7 @@ def test_planner_is_shortest_and_collision_free(name):
     task = load_task(name)
     margin = task.teacher.margin
     planner = VisibilityPlanner(task, margin)
-    starts = np.round(np.vstack([task.starts, task.held_out_starts()[:10]]), 2)  # on the grid
+    starts = np.round(np.vstack([task.starts, held_out_starts(task)[:10]]), 2)  # on the grid
     grids = grid_shortest_paths(task, margin, starts)
     for start, grid in zip(starts, grids):
         path = planner.plan(start)
@@ -254,7 +255,7 @@ def check_demo(task, demo, start):
 def test_demos_from_task_and_held_out_starts(name):
     task = load_task(name)
     teacher = PointTeacher(task)
-    starts = np.vstack([task.starts, task.held_out_starts()])
+    starts = np.vstack([task.starts, held_out_starts(task)])
     for s in starts:
         demo = teacher.demonstrate(s)
         check_demo(task, demo, s)
@@ -336,7 +337,7 @@ def test_noise_seeds():
 def test_noisy_demos_from_held_out_starts_stay_clear():
     task = load_task("reach2d")
     teacher = PointTeacher(task, noise=0.05, seed=0)
-    for s in task.held_out_starts()[:20]:
+    for s in held_out_starts(task)[:20]:
         check_demo(task, teacher.demonstrate(s), s)
 
 
@@ -361,7 +362,7 @@ def test_rollout_of_proportional_controller_succeeds(free_task):
     rs = rollout(free_task, policy, np.array([-0.9, 0.6]), mode="sample",
                  rng=np.random.default_rng(0))
     assert rs.success and not np.allclose(rs.actions[:5], r.actions[:5])
-    starts = free_task.held_out_starts()
+    starts = held_out_starts(free_task)
     assert success_rate(free_task, policy, starts) == 1.0
 
 
@@ -407,7 +408,7 @@ def test_rollout_input_errors(free_task):
 
 def test_rollouts_are_fast():
     task = load_task("reach2d")
-    starts = task.held_out_starts()
+    starts = held_out_starts(task)
     policy = Constant([0.0, 0.0])
     t0 = time.perf_counter()
     for s in starts:

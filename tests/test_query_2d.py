@@ -9,9 +9,9 @@ import pytest
 
 from models import BGMMPolicy
 from planner.figures import grid
-from planner.problems import DEFAULTS, build_problem
 from planner.query import QueryPlanner, QueryResult
 from robot.point2d.world import Point2DWorld
+from robot.registry import DEFAULTS, build_problem
 from robot.tasks import load_task
 
 LAYOUTS = ["reach2d", "reach2d_corridor"]

@@ -15,10 +15,12 @@ import numpy as np
 
 from models.errors import ActiveBGMMError, InfeasibleError, InvalidInputError, SolverError
 from models.poe import LinearTracker
+from planner.problems import Problem
 from robot.demonstration import Demonstration, Rollout
 
 from .kinematics import solve_cup_ik, symbolic_fk, tilt
 from .model import HAND_FRAME, load_panda
+from .problem import DEFAULTS, panda_problem
 from .rollout import rollout, scene_for, success_rate, world_for
 from .teacher import PandaTeacher, goal_configuration
 
@@ -53,13 +55,18 @@ def held_out_cache_path(task: PandaTask) -> Path:
 
 
 class PandaWorld:
-    """Everything the loop needs from the simulated Panda world.
+    """Everything the loop needs from the simulated Panda world (a :class:`planner.loop.World`).
 
     Args:
         task: the task.
         seed: seeds the teacher's command noise.
         noise: std of the teacher's command noise (rad/s).
+
+    Attributes:
+        defaults: the kind's BGMM and planner settings (:data:`robot.panda.problem.DEFAULTS`).
     """
+
+    defaults = DEFAULTS
 
     def __init__(self, task: PandaTask, seed: int = 0, noise: float = 0.0):
         self.task = task
@@ -78,6 +85,13 @@ class PandaWorld:
 
     def demonstrate(self, start) -> Demonstration:
         return self.teacher.demonstrate(np.asarray(start, dtype=float))
+
+    def query_problem(self, policy, **options) -> Problem:
+        """The task's query problem for ``policy`` on this world's FCL world and exact check.
+
+        :func:`robot.panda.problem.panda_problem`; options: ``beta``, ``limit_sigma``, ``upright_sigma``.
+        """
+        return panda_problem(self.task, policy, world=self, **options)
 
     # ------------------------------------------------------------------ feasibility
 

@@ -1,11 +1,14 @@
-"""The 2D task as seen by the active-learning loop: teacher, held-out evaluation, random starts."""
+"""The 2D task as seen by the active-learning loop: teacher, query problem, held-out evaluation, random starts."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from models.poe import LinearTracker
+from planner.problems import Problem
 from robot.demonstration import Demonstration
+from robot.point2d.held_out import held_out_starts
+from robot.point2d.problem import DEFAULTS, point2d_problem
 from robot.point2d.rollout import rollout, success_rate
 from robot.point2d.teacher import PointTeacher
 from robot.tasks.point2d import Point2DTask
@@ -14,12 +17,17 @@ __all__ = ["Point2DWorld"]
 
 
 class Point2DWorld:
-    """Everything the loop needs from the simulated 2D world.
+    """Everything the loop needs from the simulated 2D world (a :class:`planner.loop.World`).
 
     Args:
         task: the task.
         seed: seeds the teacher's velocity noise.
+
+    Attributes:
+        defaults: the kind's BGMM and planner settings (:data:`robot.point2d.problem.DEFAULTS`).
     """
+
+    defaults = DEFAULTS
 
     def __init__(self, task: Point2DTask, seed: int = 0):
         self.task = task
@@ -32,8 +40,12 @@ class Point2DWorld:
     def initial_starts(self) -> np.ndarray:
         return np.asarray(self.task.starts)
 
+    def query_problem(self, policy, **options) -> Problem:
+        """The task's query problem for ``policy`` (:func:`robot.point2d.problem.point2d_problem`; options: ``beta``)."""
+        return point2d_problem(self.task, policy, **options)
+
     def held_out_starts(self) -> np.ndarray:
-        return self.task.held_out_starts()
+        return held_out_starts(self.task)
 
     def demonstrate(self, start) -> Demonstration:
         return self.teacher.demonstrate(np.asarray(start, dtype=float))

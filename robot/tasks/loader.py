@@ -2,22 +2,20 @@
 
 from __future__ import annotations
 
-import importlib
 import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from models.errors import TaskError
+from robot.registry import KINDS, resolve
 
-__all__ = ["TASK_KINDS", "ALIASES", "builtin_task_names", "load_task"]
+__all__ = ["TASK_KINDS", "ALIASES", "builtin_task_names", "load_task", "task_from_dict"]
 
-#: ``kind`` -> ``"module:Class"``; the class provides ``from_dict(data, source)``.
-#: Imported lazily so that a kind's heavy dependencies load only when used.
-TASK_KINDS: dict[str, str] = {
-    "point2d": "robot.tasks.point2d:Point2DTask",
-    "panda": "robot.tasks.panda:PandaTask",
-}
+#: ``kind`` -> ``"module:Class"`` of its task description (from :data:`robot.registry.KINDS`);
+#: the class provides ``from_dict(data, source)``. Imported lazily so that a
+#: kind's heavy dependencies load only when used.
+TASK_KINDS: dict[str, str] = {kind: entry.task for kind, entry in KINDS.items()}
 
 #: Short names of built-in task files.
 ALIASES: dict[str, str] = {"panda": "panda_box"}
@@ -58,7 +56,7 @@ def load_task(name_or_path: str | Path) -> Any:
             resolved to ``robot/tasks/<name>.toml``, or a path to a TOML file.
 
     Returns:
-        The task object built by ``TASK_KINDS[data["kind"]].from_dict(data, source)``.
+        The task object of :func:`task_from_dict`.
 
     Raises:
         TaskError: the file is missing or is not valid TOML, ``kind`` is missing
@@ -69,6 +67,21 @@ def load_task(name_or_path: str | Path) -> Any:
         data = tomllib.loads(file.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise TaskError(f"{source}: invalid TOML: {e}") from e
+    return task_from_dict(data, source)
+
+
+def task_from_dict(data: dict, source: str = "<dict>") -> Any:
+    """Build and check a task from a parsed table, dispatching on its ``kind``.
+
+    ``TASK_KINDS[kind].from_dict(data, source)`` parses it and checks what the
+    data alone can tell; then the kind's ``validate`` hook
+    (:class:`robot.registry.TaskKind`) makes the checks that need its geometry,
+    teacher or collision world.
+
+    Raises:
+        TaskError: ``kind`` is missing or unknown, or a check fails (the message
+            names ``source`` and the offending key).
+    """
     kind = data.get("kind")
     if kind is None:
         raise TaskError(f"{source}: missing key 'kind' (one of: {', '.join(sorted(TASK_KINDS))})")
@@ -76,11 +89,14 @@ def load_task(name_or_path: str | Path) -> Any:
         raise TaskError(
             f"{source}: unknown kind {kind!r} (known kinds: {', '.join(sorted(TASK_KINDS))})"
         )
-    module_name, _, class_name = TASK_KINDS[kind].partition(":")
     try:
-        cls = getattr(importlib.import_module(module_name), class_name)
+        cls = resolve(TASK_KINDS[kind])
     except (ImportError, AttributeError) as e:
         raise TaskError(
             f"{source}: task kind {kind!r} needs {TASK_KINDS[kind]}, which failed to import: {e}"
         ) from e
-    return cls.from_dict(data, source)
+    task = cls.from_dict(data, source)
+    validate = KINDS[kind].validate if kind in KINDS else None
+    if validate is not None:
+        resolve(validate)(task)
+    return task

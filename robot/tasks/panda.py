@@ -324,9 +324,11 @@ class PandaTask:
 
         Besides types and shapes, checks that the cup fits inside the box at
         the target, and that every start (and the optional goal
-        configuration) is within the joint limits, upright within
-        ``tolerances.tilt`` and collision-free with ``tolerances.collision_margin``
-        (exact FCL distances, :class:`robot.panda.collision.CollisionWorld`).
+        configuration) is within the joint limits and upright within
+        ``tolerances.tilt``. That they are also collision-free with
+        ``tolerances.collision_margin`` (exact FCL distances) is checked by
+        :func:`robot.panda.feasibility.validate_task`, which
+        :func:`robot.tasks.load_task` runs after this.
 
         Args:
             data: the parsed table (see the module docstring for the schema).
@@ -415,23 +417,20 @@ class PandaTask:
             and tilt(R) <= self.tolerances.tilt
         )
 
-    def infeasibility(self, q: np.ndarray, world: Any = None) -> str | None:
-        """Why ``q`` is not an admissible configuration, or ``None`` when it is.
+    def configuration_violation(self, q: np.ndarray) -> str | None:
+        """Why ``q`` is not an admissible configuration by the arm alone, or ``None``.
 
         Checks, in order: finite and of length 7, inside the model's joint
-        limits, cup tilt ≤ ``tolerances.tilt``, and every collision pair at
-        least ``tolerances.collision_margin`` apart.
+        limits, cup tilt ≤ ``tolerances.tilt``. The collision check, which
+        needs the collision world, is :func:`robot.panda.feasibility.infeasibility`.
 
         Args:
             q: ``(7,)`` configuration.
-            world: a :class:`robot.panda.collision.CollisionWorld` of this task
-                (built when ``None``).
 
         Returns:
-            A short reason such as ``"in collision between panda_link5 and
-            box_top (distance -0.004 m < margin 0.01 m)"``, or ``None``.
+            A short reason such as ``"cup not upright (tilt 1.571 rad >
+            tolerance 0.15 rad)"``, or ``None``.
         """
-        from robot.panda.collision import CollisionWorld
         from robot.panda.kinematics import tilt
         from robot.panda.model import ARM_JOINTS, load_panda
 
@@ -448,14 +447,6 @@ class PandaTask:
         th = float(tilt(self.cup_pose(q)[1]))
         if th > self.tolerances.tilt:
             return f"cup not upright (tilt {th:.3f} rad > tolerance {self.tolerances.tilt} rad)"
-        world = CollisionWorld(panda, self) if world is None else world
-        d = world.distances(q)
-        margin = self.tolerances.collision_margin
-        k = int(np.argmin(d)) if d.size else -1
-        if k >= 0 and d[k] < margin:
-            a, b = world.pairs[k]
-            what = "in collision" if d[k] < 0 else "too close"
-            return f"{what} between {a} and {b} (distance {d[k]:.4f} m < margin {margin} m)"
         return None
 
 
@@ -628,17 +619,18 @@ class _Parser(TableParser):
         return np.array([self.vector(s, f"demonstrations.starts[{i}]", 7) for i, s in enumerate(starts)])
 
     def feasibility(self, task: PandaTask) -> None:
-        from robot.panda.collision import CollisionWorld
-        from robot.panda.model import load_panda
+        """Joint limits and tilt of every start and of the goal configuration, and where the latter puts the cup.
 
-        world = CollisionWorld(load_panda(), task)
+        Collisions are checked by the kind's load-time hook,
+        :func:`robot.panda.feasibility.validate_task`.
+        """
         for i, q in enumerate(task.demonstration_starts):
-            reason = task.infeasibility(q, world)
+            reason = task.configuration_violation(q)
             if reason is not None:
                 raise self.fail(f"demonstrations.starts[{i}]: {reason}")
         q = task.target.configuration
         if q is not None:
-            reason = task.infeasibility(q, world)
+            reason = task.configuration_violation(q)
             if reason is not None:
                 raise self.fail(f"target.configuration: {reason}")
             err = float(np.linalg.norm(task.cup_pose(q)[0] - task.target.position))

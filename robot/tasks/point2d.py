@@ -38,7 +38,6 @@ that names the offending key.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import asdict, dataclass, field
 from typing import Any, ClassVar
 
@@ -171,7 +170,7 @@ class Point2DTask:
         teacher: teacher options.
         rollout: rollout options.
         query_margin: clearance a query must keep from every obstacle.
-        held_out: configuration of :meth:`held_out_starts`.
+        held_out: configuration of :func:`robot.point2d.held_out.held_out_starts`.
         source: where the task was read from (for messages only).
     """
 
@@ -342,26 +341,6 @@ class Point2DTask:
                 )
         return np.concatenate(out)[:n] if out else np.zeros((0, 2))
 
-    def held_out_starts(self, n: int | None = None, seed: int | None = None) -> np.ndarray:
-        """A fixed, deterministic set of evaluation starts.
-
-        Points are drawn uniformly in the region (generator seeded with
-        ``seed``) and kept, in draw order, when their clearance is at least
-        ``teacher.margin``, their distance to the goal exceeds
-        ``held_out.min_goal_distance`` and the teacher's planner finds a path
-        from them to the goal.
-
-        Args:
-            n: number of starts (default ``held_out.n``).
-            seed: seed (default ``held_out.seed``).
-
-        Returns:
-            ``(n, 2)`` read-only array; the same for the same ``(task, n, seed)``.
-        """
-        n = self.held_out.n if n is None else int(n)
-        seed = self.held_out.seed if seed is None else int(seed)
-        return _held_out_starts(self, n, seed)
-
 
 def _points(x: Any) -> tuple[np.ndarray, bool]:
     arr = np.asarray(x, dtype=float)
@@ -370,32 +349,6 @@ def _points(x: Any) -> tuple[np.ndarray, bool]:
     if arr.ndim == 2 and arr.shape[1] == 2:
         return arr, False
     raise InvalidInputError(f"expected points of shape (N, 2) or (2,), got {arr.shape}")
-
-
-@functools.lru_cache(maxsize=32)
-def _held_out_starts(task: Point2DTask, n: int, seed: int) -> np.ndarray:
-    from robot.point2d.teacher import VisibilityPlanner  # lazy: robot.point2d imports this module
-
-    planner = VisibilityPlanner(task, task.teacher.margin)
-    rng = np.random.default_rng(seed)
-    kept: list[np.ndarray] = []
-    drawn = 0
-    while len(kept) < n:
-        x = rng.uniform(task.low, task.high, size=(max(64, n), 2))
-        drawn += len(x)
-        mask = task.is_free(x, task.teacher.margin) & (
-            task.distance_to_goal(x) > task.held_out.min_goal_distance
-        )
-        for p in x[mask]:
-            if len(kept) < n and planner.has_path(p):
-                kept.append(p)
-        if not kept and drawn >= 100_000:
-            raise InfeasibleError(
-                f"task {task.name!r}: no feasible held-out start found in {drawn} draws"
-            )
-    out = np.array(kept)
-    out.setflags(write=False)
-    return out
 
 
 # ----------------------------------------------------------------------------- parsing

@@ -12,15 +12,15 @@ import pytest  # noqa: E402
 from scipy.special import log_ndtr  # noqa: E402
 
 from models import BGMMPolicy  # noqa: E402
-from planner.panda_problem import panda_problem  # noqa: E402
-from planner.problems import DEFAULTS, planner_defaults  # noqa: E402
 from planner.query import QueryPlanner  # noqa: E402
 from planner.target import Target  # noqa: E402
 from planner.terms import JointLimits, UprightPrior  # noqa: E402
 from robot.panda.kinematics import frame_pose, symbolic_fk, tilt, tilt_versine  # noqa: E402
 from robot.panda.model import HAND_FRAME  # noqa: E402
+from robot.panda.problem import panda_problem  # noqa: E402
 from robot.panda.scene import build_scene, contacts, set_configuration  # noqa: E402
 from robot.panda.world import PandaWorld  # noqa: E402
+from robot.registry import DEFAULTS, planner_defaults  # noqa: E402
 from robot.tasks import load_task  # noqa: E402
 
 D = DEFAULTS["panda"]

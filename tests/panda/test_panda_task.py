@@ -12,6 +12,8 @@ import pytest
 
 from models.errors import TaskError
 from robot.panda import HAND_FRAME, CollisionCallback, CollisionWorld, load_panda, solve_cup_ik, symbolic_fk, tilt
+from robot.panda.feasibility import infeasibility
+from robot.tasks.loader import task_from_dict
 from robot.tasks.panda import SIDES, PandaTask
 
 
@@ -53,7 +55,7 @@ def test_all_starts_are_feasible_and_upright(task, world):
         assert np.all((panda.lower <= q) & (q <= panda.upper)), i
         assert tilt(task.cup_pose(q)[1]) <= task.tolerances.tilt, i
         assert world.is_collision_free(q, margin), (i, world.closest_pair(q))
-        assert task.infeasibility(q, world) is None
+        assert infeasibility(task, q, world) is None
 
 
 def test_starts_are_in_front_of_open_sides(task):
@@ -167,7 +169,7 @@ def test_start_in_collision_names_the_bodies(raw, task):
     post = next(o for o in data["obstacles"] if o["name"] == "post")
     post["position"] = [float(cup_position[0]), float(cup_position[1]), post["position"][2]]
     with pytest.raises(TaskError, match=r"demonstrations\.starts\[0\]: in collision between \w+ and post"):
-        PandaTask.from_dict(data, "bad.toml")
+        task_from_dict(data, "bad.toml")
 
 
 def test_bad_goal_configuration_is_named(raw, task):

@@ -15,6 +15,7 @@ import pytest  # noqa: E402
 from models.errors import InfeasibleError  # noqa: E402
 from models.poe import LinearTracker  # noqa: E402
 from robot.panda.collision import CUP, CollisionWorld  # noqa: E402
+from robot.panda.feasibility import infeasibility  # noqa: E402
 from robot.panda.kinematics import frame_pose, solve_cup_ik, symbolic_fk, tilt  # noqa: E402
 from robot.panda.model import HAND_FRAME, load_panda  # noqa: E402
 from robot.panda.rollout import rollout, scene_for, success_rate  # noqa: E402
@@ -144,7 +145,7 @@ def test_goal_configuration_by_ik_when_the_task_has_none(task):
     other = PandaTask.from_dict(data, "no-goal-configuration")
     q = goal_configuration(other)
     assert np.linalg.norm(other.cup_pose(q)[0] - other.target.position) < 1e-3
-    assert other.infeasibility(q) is None
+    assert infeasibility(other, q) is None
 
 
 def test_pre_insertion_point_is_outside_the_box(task):

@@ -4,19 +4,32 @@ from __future__ import annotations
 
 import numpy as np
 
-from .constraints.expression import ExpressionConstraint
-from .constraints.numeric import NumericConstraint
-from .problems import Problem
-from .terms.information_density import InformationDensity
-from .terms.joint_limits import JointLimits
-from .terms.region_prior import RegionPrior
-from .terms.upright import UprightPrior
+from planner.constraints.expression import ExpressionConstraint
+from planner.constraints.numeric import NumericConstraint
+from planner.problems import Problem
+from planner.terms.information_density import InformationDensity
+from planner.terms.joint_limits import JointLimits
+from planner.terms.region_prior import RegionPrior
+from planner.terms.upright import UprightPrior
 
-__all__ = ["panda_problem"]
+from .kinematics import symbolic_fk, tilt_versine
+from .model import HAND_FRAME
+
+__all__ = ["DEFAULTS", "panda_problem"]
+
+#: BGMM components, q components, draws per q component, q-fit iteration cap,
+#: extra uniform IPOPT starts, and options of the multi-start IPOPT
+#: (:class:`~planner.multistart.MultiStartSolver`); turned into
+#: :class:`~planner.query.QueryPlanner` arguments by :func:`planner.problems.planner_kwargs`.
+#: The Panda's runs stop at 100 iterations (converged runs take 25-100; the few
+#: that wander to 200 cost a whole core for 1.7 s) and at tolerance 1e-6.
+#: Measured trade-offs in README.md.
+DEFAULTS = {"n_components": 20, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
+            "solver_options": {"tol": 1e-6, "max_iter": 100}}
 
 
 def panda_problem(task, policy, beta: float = 1.0, limit_sigma: float = 0.05, upright_sigma: float | None = None,
-                  world=None) -> Problem:
+                  *, world) -> Problem:
     """``H2(p_ep(q̇|q)) + f_limits(q) + log p_upright(q) [+ β log p_sim(q)]`` (paper §V.B).
 
     Constraints of the NLP: every (body, obstacle) and self-collision pair
@@ -33,14 +46,9 @@ def panda_problem(task, policy, beta: float = 1.0, limit_sigma: float = 0.05, up
             the unbounded growth of the epistemic entropy would push them.
         limit_sigma: width of the log-CDF joint-limit barriers (rad).
         upright_sigma: tilt scale of the upright prior (default: half the tolerance).
-        world: the ``robot.panda.world.PandaWorld`` whose FCL world and exact
-            ``feasibility_margin`` are used (built when ``None``).
+        world: the :class:`robot.panda.world.PandaWorld` whose FCL world and exact
+            ``feasibility_margin`` are used.
     """
-    from robot.panda.kinematics import symbolic_fk, tilt_versine
-    from robot.panda.model import HAND_FRAME
-    from robot.panda.world import PandaWorld
-
-    world = world if world is not None else PandaWorld(task)
     panda, collision = world.panda, world.collision
     fk = symbolic_fk(panda, HAND_FRAME, task.cup.placement)
 

@@ -1,0 +1,67 @@
+"""Admissible Panda configurations: the task's own checks plus the collision world's, and the load-time hook."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from models.errors import TaskError
+
+from .collision import CollisionWorld
+from .model import load_panda
+
+if TYPE_CHECKING:
+    from robot.tasks.panda import PandaTask
+
+__all__ = ["infeasibility", "validate_task"]
+
+
+def infeasibility(task: PandaTask, q: np.ndarray, world: CollisionWorld | None = None) -> str | None:
+    """Why ``q`` is not an admissible configuration of ``task``, or ``None`` when it is.
+
+    Checks, in order: finite and of length 7, inside the model's joint
+    limits, cup tilt ≤ ``tolerances.tilt`` (:meth:`PandaTask.configuration_violation`),
+    and every collision pair at least ``tolerances.collision_margin`` apart.
+
+    Args:
+        task: the task.
+        q: ``(7,)`` configuration.
+        world: the task's collision world (built when ``None``).
+
+    Returns:
+        A short reason such as ``"in collision between panda_link5 and
+        box_top (distance -0.004 m < margin 0.01 m)"``, or ``None``.
+    """
+    reason = task.configuration_violation(q)
+    if reason is not None:
+        return reason
+    q = np.asarray(q, dtype=float)
+    world = CollisionWorld(load_panda(), task) if world is None else world
+    d = world.distances(q)
+    margin = task.tolerances.collision_margin
+    k = int(np.argmin(d)) if d.size else -1
+    if k >= 0 and d[k] < margin:
+        a, b = world.pairs[k]
+        what = "in collision" if d[k] < 0 else "too close"
+        return f"{what} between {a} and {b} (distance {d[k]:.4f} m < margin {margin} m)"
+    return None
+
+
+def validate_task(task: PandaTask) -> None:
+    """The load-time check of :class:`robot.registry.TaskKind`: every start and the goal configuration admissible.
+
+    Raises:
+        TaskError: ``"<source>: demonstrations.starts[i]: <reason>"`` or
+            ``"<source>: target.configuration: <reason>"`` (:func:`infeasibility`).
+    """
+    world = CollisionWorld(load_panda(), task)
+    for i, q in enumerate(task.demonstration_starts):
+        reason = infeasibility(task, q, world)
+        if reason is not None:
+            raise TaskError(f"{task.source}: demonstrations.starts[{i}]: {reason}")
+    q = task.target.configuration
+    if q is not None:
+        reason = infeasibility(task, q, world)
+        if reason is not None:
+            raise TaskError(f"{task.source}: target.configuration: {reason}")
