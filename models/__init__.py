@@ -13,7 +13,7 @@ from .errors import (
     TaskError,
 )
 from .mixtures import GaussianMixture, PairwiseEigen, ScaledCovariances, StudentTMixture
-from .poe import LinearTracker, ProductOfExperts
+from .poe import CalibratedTracker, LinearTracker, ProductOfExperts
 
 __all__ = [
     "BGMMPolicy",
@@ -28,6 +28,7 @@ __all__ = [
     "ScaledCovariances",
     "PairwiseEigen",
     "LinearTracker",
+    "CalibratedTracker",
     "ProductOfExperts",
     "ActiveBGMMError",
     "InvalidInputError",

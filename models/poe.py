@@ -7,10 +7,10 @@ from scipy.linalg import solve_discrete_are
 
 from ._validation import as_finite_array, frozen
 from .conditioning import PARTS
-from .errors import InvalidInputError
+from .errors import InvalidInputError, NotFittedError
 from .mixtures import GaussianMixture
 
-__all__ = ["LinearTracker", "ProductOfExperts"]
+__all__ = ["LinearTracker", "CalibratedTracker", "ProductOfExperts"]
 
 
 class LinearTracker:
@@ -59,6 +59,81 @@ class LinearTracker:
     def predict(self, X) -> np.ndarray:
         return self.mean(X)
 
+    def covariance_at(self, X) -> np.ndarray:
+        """``Σ_s`` for each state: ``(N, D, D)`` for ``(N, D)`` states, ``(D, D)`` for one."""
+        X = as_finite_array(X, "x")
+        return np.broadcast_to(self.covariance, X.shape[:-1] + self.covariance.shape)
+
+
+class CalibratedTracker:
+    r"""The LQR tracker with a covariance fitted to the demonstrations' residuals.
+
+    The tracker's mean :math:`\mu_s(x) = K (x_g - x)` is exact at the goal and
+    wrong by an amount that grows with the distance to it (the teacher slows
+    down near the goal and goes around obstacles far from it). Its covariance
+    is therefore modelled as isotropic and growing with the squared distance,
+
+    .. math::
+        \Sigma_s(x) = (a \lVert x - x_g \rVert^2 + b) I,
+
+    with :math:`(a, b)` the least-squares fit of the per-axis squared residuals
+    :math:`r_t = \lVert u_t - \mu_s(x_t) \rVert^2 / D` of the demonstrated pairs on
+    :math:`(d_t^2, 1)`, clipped to ``a >= 1e-6`` and ``b >= floor``. In the
+    product of experts the tracker then takes over near the goal, where the
+    BGMM's own mean may settle short of it, and far from the data, where the
+    BGMM's (total, Student-t) covariance is large.
+
+    Args:
+        tracker: the :class:`LinearTracker` whose mean is kept.
+        floor: smallest ``b`` (variance at the goal).
+    """
+
+    def __init__(self, tracker: LinearTracker, floor: float = 1e-4):
+        if not isinstance(tracker, LinearTracker):
+            raise InvalidInputError(f"tracker must be a LinearTracker, got {type(tracker).__name__}")
+        if not (np.isfinite(floor) and floor > 0):
+            raise InvalidInputError(f"floor must be finite and > 0, got {floor!r}")
+        self.tracker = tracker
+        self.floor = float(floor)
+        self.goal = tracker.goal
+        self.dt = tracker.dt
+
+    @property
+    def dim(self) -> int:
+        return self.tracker.dim
+
+    def fit(self, states, actions) -> "CalibratedTracker":
+        """Fit ``(a, b)`` to demonstrated ``states`` ``(N, D)`` and ``actions`` ``(N, D)``; returns self."""
+        S = as_finite_array(states, "states", ndim=2)
+        A = as_finite_array(actions, "actions", ndim=2)
+        if S.shape != A.shape or S.shape[1] != self.dim:
+            raise InvalidInputError(
+                f"states and actions must both be (N, {self.dim}), got {S.shape} and {A.shape}")
+        if len(S) < 2:
+            raise InvalidInputError(f"the calibration needs at least 2 pairs, got {len(S)}")
+        resid = np.mean((A - self.tracker.mean(S)) ** 2, axis=1)
+        d2 = np.sum((S - self.goal) ** 2, axis=1)
+        coef, *_ = np.linalg.lstsq(np.stack([d2, np.ones_like(d2)], axis=1), resid, rcond=None)
+        self.slope_ = float(max(coef[0], 1e-6))
+        self.offset_ = float(max(coef[1], self.floor))
+        return self
+
+    def mean(self, X) -> np.ndarray:
+        return self.tracker.mean(X)
+
+    def predict(self, X) -> np.ndarray:
+        return self.tracker.mean(X)
+
+    def covariance_at(self, X) -> np.ndarray:
+        """``Σ_s(x) = (a d² + b) I``: ``(N, D, D)`` for ``(N, D)`` states, ``(D, D)`` for one."""
+        if not hasattr(self, "slope_"):
+            raise NotFittedError("CalibratedTracker is not fitted; call fit(states, actions) first")
+        X = as_finite_array(X, "x")
+        if X.shape[-1] != self.dim:
+            raise InvalidInputError(f"x must have {self.dim} columns, got shape {X.shape}")
+        var = self.slope_ * np.sum((X - self.goal) ** 2, axis=-1) + self.offset_
+        return var[..., None, None] * np.eye(self.dim)
+
 
 class ProductOfExperts:
     """``p(u | x) ∝ p_bgmm(u | x) · p_s(u | x)``: a policy that is safe to roll out.
@@ -68,7 +143,7 @@ class ProductOfExperts:
     uncertain its covariances are large and the tracker dominates.
     """
 
-    def __init__(self, policy, tracker: LinearTracker, part: str = "total"):
+    def __init__(self, policy, tracker: "LinearTracker | CalibratedTracker", part: str = "total"):
         if part not in PARTS:
             raise InvalidInputError(f"part must be one of {PARTS}, got {part!r}")
         self.policy = policy
@@ -82,7 +157,7 @@ class ProductOfExperts:
             raise InvalidInputError(
                 f"the tracker acts in {self.tracker.dim} dimensions, the policy in {cond.means.shape[-1]}"
             )
-        return cond.moment_matched(self.part).product(self.tracker.mean(x), self.tracker.covariance)
+        return cond.moment_matched(self.part).product(self.tracker.mean(x), self.tracker.covariance_at(x))
 
     def predict(self, X) -> np.ndarray:
         """Mean action of the product mixture."""

@@ -159,3 +159,59 @@ class TestProductBehaviour:
         assert own.shape == (m, 2)
         assert np.all(np.abs(own.mean(0) - mean) < 5 * own.std(0) / np.sqrt(m))
         assert poe.sample(x, rng=5).shape == (2,)
+
+
+class TestCalibratedTracker:
+    """Σ_s(x) = (a d² + b) I fitted to residuals; the product uses it state by state."""
+
+    def test_recovers_the_variance_law(self):
+        # residuals drawn with variance a d² + b around the tracker's mean: the fit recovers (a, b)
+        rng = np.random.default_rng(3)
+        base = LinearTracker([0.5, -0.2], 0.05)
+        S = rng.uniform(-1, 1, (20_000, 2))
+        d2 = np.sum((S - base.goal) ** 2, axis=1)
+        a, b = 0.3, 0.01
+        A = base.mean(S) + np.sqrt(a * d2 + b)[:, None] * rng.standard_normal(S.shape)
+        from models import CalibratedTracker
+
+        t = CalibratedTracker(base).fit(S, A)
+        assert abs(t.slope_ - a) < 0.02 and abs(t.offset_ - b) < 0.005
+        cov = t.covariance_at(S[:3])
+        assert cov.shape == (3, 2, 2)
+        assert_allclose(cov[:, 0, 0], t.slope_ * d2[:3] + t.offset_, rtol=1e-12)
+        assert_allclose(cov[:, 0, 1], 0.0)
+        assert t.covariance_at(S[0]).shape == (2, 2)
+
+    def test_floor_and_errors(self):
+        from models import CalibratedTracker
+        from models.errors import InvalidInputError, NotFittedError
+
+        base = LinearTracker([0.0, 0.0], 0.1)
+        S = np.array([[0.1, 0.0], [0.2, 0.0], [0.3, 0.1]])
+        t = CalibratedTracker(base, floor=1e-3).fit(S, base.mean(S))  # zero residuals
+        assert t.offset_ == 1e-3 and t.slope_ == 1e-6
+        with pytest.raises(NotFittedError, match="not fitted"):
+            CalibratedTracker(base).covariance_at(S)
+        with pytest.raises(InvalidInputError, match="at least 2"):
+            CalibratedTracker(base).fit(S[:1], S[:1])
+        with pytest.raises(InvalidInputError, match="floor"):
+            CalibratedTracker(base, floor=0.0)
+        with pytest.raises(InvalidInputError, match="LinearTracker"):
+            CalibratedTracker("tracker")
+
+    def test_product_uses_the_state_covariance(self, policy_1d):
+        # batched PoE mean equals, state by state, the product with the constant Σ_s(x_i)
+        from models import CalibratedTracker
+
+        rng = np.random.default_rng(4)
+        X = rng.uniform(-1, 1, (40, 1))
+        U = np.sin(3 * X)
+        t = CalibratedTracker(LinearTracker([0.0], 0.05)).fit(X, U)
+        got = ProductOfExperts(policy_1d, t).predict(X)
+        for i in range(len(X)):
+            mix = policy_1d.condition(X[i]).moment_matched("total")
+            want = mix.product(t.mean(X[i]), t.covariance_at(X[i])).mean()
+            assert_allclose(got[i], want, rtol=1e-10, atol=1e-12)
+        # and the variance grows with the distance: near the goal the tracker's mean dominates more
+        near, far = np.array([[0.01]]), np.array([[0.9]])
+        assert t.covariance_at(near)[0, 0, 0] < t.covariance_at(far)[0, 0, 0]

@@ -1,0 +1,66 @@
+"""Query strategies: where the next demonstrations should start.
+
+Each is a :class:`QueryStrategy` selected by name (``--strategy NAME`` on the
+command line, :func:`make_strategy` from code):
+
+- ``paper``: the paper's rule (the reproduction row);
+- ``random``: uniformly random feasible starts (the baseline);
+- ``coverage``: where the policy is predicted to fail most densely (rollout-aware; the default);
+- ``rollout_uncertainty``: failing starts ranked by the epistemic entropy along their predicted path.
+"""
+
+from __future__ import annotations
+
+import inspect
+
+from models.errors import InvalidInputError
+
+from .base import PlanningModel, QueryContext, QueryStrategy, StrategyResult
+from .coverage import CoverageStrategy
+from .paper import PaperStrategy
+from .random_start import RandomStrategy
+from .rollout_uncertainty import RolloutUncertaintyStrategy
+
+__all__ = [
+    "PlanningModel",
+    "QueryContext",
+    "QueryStrategy",
+    "StrategyResult",
+    "PaperStrategy",
+    "RandomStrategy",
+    "CoverageStrategy",
+    "RolloutUncertaintyStrategy",
+    "STRATEGIES",
+    "DEFAULT_STRATEGY",
+    "make_strategy",
+]
+
+#: Name -> class of every strategy.
+STRATEGIES: dict[str, type[QueryStrategy]] = {
+    cls.name: cls for cls in (PaperStrategy, RandomStrategy, CoverageStrategy, RolloutUncertaintyStrategy)
+}
+
+#: The strategy of ``run_queries.py`` and :class:`planner.loop.ActiveLearner` when none is named
+#: (set from the learning-curve benchmark, README).
+DEFAULT_STRATEGY = "coverage"
+
+
+def make_strategy(name: str | QueryStrategy, **options) -> QueryStrategy:
+    """The strategy called ``name`` with ``options`` (a strategy object is returned as is).
+
+    Raises:
+        InvalidInputError: an unknown name, an unknown option, or an option of the wrong type or range.
+    """
+    if isinstance(name, QueryStrategy):
+        if options:
+            raise InvalidInputError("options cannot be given with a strategy object")
+        return name
+    if name not in STRATEGIES:
+        raise InvalidInputError(f"unknown strategy {name!r}; known strategies: {', '.join(sorted(STRATEGIES))}")
+    cls = STRATEGIES[name]
+    allowed = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise InvalidInputError(
+            f"strategy {name!r} has no option {unknown[0]!r}; its options: {', '.join(allowed) or 'none'}")
+    return cls(**options)
