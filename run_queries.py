@@ -4,7 +4,8 @@
 Examples::
 
     python run_queries.py                                  # 2D task: fit, plan the next query, figures
-    python run_queries.py --iterations 10 --strategy both --repeats 5
+    python run_queries.py --iterations 10 --strategy both --repeats 5   # the default strategy and random
+    python run_queries.py --iterations 10 --strategy paper,coverage,random --until
     python run_queries.py --task panda --n-queries 3
     python run_queries.py --task my_layout.toml --json
 """
@@ -60,7 +61,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the first repeat (default 0)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<task>-<timestamp>)")
     p.add_argument("--iterations", type=int, default=0, help="rounds of query -> demonstration -> refit (default 0: plan only)")
-    p.add_argument("--strategy", choices=("active", "random", "both"), default="active", help="query strategy (default active)")
+    p.add_argument("--strategy", default=None,
+                   help="query strategy, or several separated by commas: paper, random, coverage, rollout_uncertainty; "
+                        "'both' = the default and random (default: coverage where the task has a planning model, else paper)")
+    p.add_argument("--batch", type=int, default=1, help="demonstrations per round (default 1)")
+    p.add_argument("--until", action="store_true",
+                   help="end a run early at the first round whose stopping rule holds (predicted success >= --stop-at)")
+    p.add_argument("--stop-at", type=float, default=0.95, help="threshold of the stopping rule (default 0.95)")
+    p.add_argument("--stabilizer", choices=("calibrated", "fixed"), default="calibrated",
+                   help="the tracker's covariance: fitted to the demonstrations (default) or the LQR's own")
     p.add_argument("--repeats", type=int, default=1, help="independent seeds per strategy (default 1)")
     p.add_argument("--n-components", type=int, default=None, help="BGMM components (default: per task)")
     p.add_argument("--q-components", type=int, default=None, help="components of q(x) (default: per task)")
@@ -79,19 +88,47 @@ def _fmt(x) -> str:
 
 def _print_round_table(runs: list[dict], file=None) -> None:
     file = file or sys.stdout
-    print(f"{'strategy':<8} {'seed':>4} {'round':>5} {'demos':>5}  {'H2(q)':>7} {'H2 p(x)':>8} {'success':>7} {'s':>6}  query", file=file)
+    print(f"{'strategy':<10} {'seed':>4} {'round':>5} {'demos':>5}  {'H2(q)':>7} {'H2 p(x)':>8} {'success':>7} "
+          f"{'pred.':>5} {'s':>6}  query", file=file)
     for run in runs:
         for rec in run["history"]:
             print(
-                f"{rec['strategy']:<8} {run['seed']:>4} {rec['iteration']:>5} {rec['n_demos']:>5}  "
+                f"{rec['strategy']:<10} {run['seed']:>4} {rec['iteration']:>5} {rec['n_demos']:>5}  "
                 f"{rec['q_entropy']:>7.3f} {rec['marginal_entropy']:>8.3f} {rec['success_rate']:>7.2f} "
+                f"{'-' if rec.get('predicted_success') is None else format(rec['predicted_success'], '5.2f'):>5} "
                 f"{rec['seconds']:>6.2f}  {_fmt(rec['query'])}",
                 file=file,
             )
 
 
+def _strategies(spec: str | None, world) -> tuple[str, ...]:
+    """The strategy names of ``--strategy`` (``both``: the default and random), validated (``world``: its class)."""
+    from planner.loop import STRATEGY_ALIASES, default_strategy
+    from planner.strategies import STRATEGIES
+
+    default = default_strategy(world)
+    if spec is None:
+        return (default,)
+    names = [n.strip() for n in spec.split(",") if n.strip()]
+    out: list[str] = []
+    for n in names:
+        for name in ((default, "random") if n == "both" else (STRATEGY_ALIASES.get(n, n),)):
+            if name not in STRATEGIES:
+                raise ValueError(f"--strategy: unknown strategy {n!r}; known: {', '.join(sorted(STRATEGIES))}, both")
+            if name not in out:
+                out.append(name)
+    if not out:
+        raise ValueError("--strategy needs at least one name")
+    return tuple(out)
+
+
 def _print_queries(result: dict, file=None) -> None:
     file = file or sys.stdout
+    if result.get("strategy_queries") and result.get("strategy") != "paper":
+        print(f"next queries of strategy {result['strategy']} (score):", file=file)
+        for i, q in enumerate(result["strategy_queries"]):
+            print(f"{i + 1:>2}  {_fmt(q['x']):<40} {q['score']:>10.4f}", file=file)
+        print("the paper's query problem (information density):", file=file)
     print(f"{'#':>2}  {'query x':<40} {'log p̃(x)':>10} {'q comp':>6} {'weight':>6} {'margin':>7}  status", file=file)
     for i, q in enumerate(result["queries"]):
         print(
@@ -118,7 +155,14 @@ def main(argv=None) -> int:
             raise ValueError("--iterations must be >= 0, --repeats and --n-queries >= 1")
         if args.jobs is not None and args.jobs < 1:
             raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+        if args.batch < 1:
+            raise ValueError(f"--batch must be >= 1, got {args.batch}")
+        if not 0.0 < args.stop_at <= 1.0:
+            raise ValueError(f"--stop-at must be in (0, 1], got {args.stop_at}")
         task = load_task(args.task)
+        from robot.registry import resolve, task_kind
+
+        strategies = _strategies(args.strategy, resolve(task_kind(task.kind).world))
     except (ActiveBGMMError, ValueError) as exc:
         print(f"run-queries: error: {exc}", file=sys.stderr)
         return 2
@@ -131,7 +175,6 @@ def main(argv=None) -> int:
 
     from planner.loop import ActiveLearner
 
-    strategies = ("active", "random") if args.strategy == "both" else (args.strategy,)
     summary = {
         "task": task.name,
         "kind": task.kind,
@@ -153,6 +196,9 @@ def main(argv=None) -> int:
                     n_components=args.n_components,
                     q_components=args.q_components,
                     n_queries=max(args.n_queries, 3),
+                    batch=args.batch,
+                    stabilizer=args.stabilizer,
+                    stop_at=args.stop_at,
                     problem_options={"beta": args.beta},
                     planner_options={"n_jobs": args.jobs},
                 )
@@ -166,11 +212,15 @@ def main(argv=None) -> int:
                     history.append(row)
                     res = learner.results[-1].to_dict()
                     res["queries"] = res["queries"][: args.n_queries]
-                    run["rounds"].append({"iteration": rec.iteration} | res)
+                    sres = learner.strategy_results[-1]
+                    res["strategy_queries"] = [{"x": x.tolist(), "score": float(v)} for x, v in
+                                               zip(sres.queries[: args.n_queries], sres.scores[: args.n_queries])]
+                    run["rounds"].append({"iteration": rec.iteration, "strategy": rec.strategy} | res)
                     write_json_atomic(out / "history.json", history)
                     write_json_atomic(out / "queries.json", summary)
 
-                learner.run(args.iterations, on_round=on_round, progress=not args.no_progress and not args.json)
+                learner.run(args.iterations, on_round=on_round, progress=not args.no_progress and not args.json,
+                            until=args.until)
     except ActiveBGMMError as exc:
         print(f"run-queries: error: {exc} (results so far are in {out})", file=sys.stderr)
         status = 1

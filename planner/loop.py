@@ -11,14 +11,19 @@ import numpy as np
 from models.bgmm import BGMMPolicy
 from models.entropy import renyi2
 from models.errors import ActiveBGMMError, InvalidInputError
-from models.poe import LinearTracker, ProductOfExperts
+from models.poe import CalibratedTracker, LinearTracker, ProductOfExperts
 
 from .problems import Problem, planner_kwargs
 from .query import QueryPlanner, QueryResult
+from .strategies import DEFAULT_STRATEGY, STRATEGIES, QueryContext, QueryStrategy, StrategyResult, make_strategy
 
-__all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES"]
+__all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES", "STRATEGY_ALIASES", "STABILIZERS", "default_strategy"]
 
-STRATEGIES = ("active", "random")
+#: Older names of strategies (``active`` was the paper's rule).
+STRATEGY_ALIASES = {"active": "paper"}
+#: How the stabilising tracker's covariance is set: the LQR's own (``fixed``) or
+#: fitted to the demonstrations' residuals every refit (``calibrated``, :class:`models.poe.CalibratedTracker`).
+STABILIZERS = ("calibrated", "fixed")
 
 
 class World(Protocol):
@@ -48,33 +53,56 @@ class World(Protocol):
 
     def success_rate(self, policy) -> float: ...
 
+    # optional: ``planning_model() -> PlanningModel | None``, the task's own model of a
+    # rollout (``planner.strategies.PlanningModel``) for rollout-aware strategies and the monitor
+
+
+def default_strategy(world) -> str:
+    """:data:`planner.strategies.DEFAULT_STRATEGY` where the world (or its class) has a planning model, else ``paper``."""
+    has_model = callable(getattr(world, "planning_model", None))
+    return DEFAULT_STRATEGY if has_model or not STRATEGIES[DEFAULT_STRATEGY].needs_model else "paper"
+
 
 @dataclass(frozen=True)
 class RoundRecord:
     """One row of ``history.json``.
 
     Attributes:
-        iteration: 0 for the initial model, then one per new demonstration.
+        iteration: 0 for the initial model, then one per round of new demonstrations.
         n_demos: demonstrations the policy of this round was fitted on.
-        query: the start the teacher demonstrates from next (``None`` when
-            the loop ends or no feasible query was found).
+        query: the (first) start the teacher demonstrates from next (``None`` when
+            no feasible query was found; in the last round, the validated next query).
         q_entropy: ``H2(q)`` of this round's target approximation.
         marginal_entropy: ``H2`` of the moment-matched BGMM marginal ``p(x)``.
         success_rate: PoE-policy rollouts from the held-out starts.
         seconds: wall time of the round (planning, evaluation, and the
             demonstration and refit that led to it).
+        strategy: the strategy's name.
+        log_target: the information density ``log p̃`` at ``query``.
+        n_components: BGMM components kept after pruning.
+        queries: every start demonstrated this round (``batch`` of them).
+        predicted_success: the monitor: the fraction of the fixed region-prior
+            starts from which the planning model predicts the policy succeeds
+            (``None`` without a planning model).
+        would_stop: the stopping rule, ``predicted_success >= stop_at``.
+        strategy_info: what the strategy measured (e.g. its fallback).
+        notes: queries the teacher could not serve, with the reason.
     """
 
     iteration: int
     n_demos: int
     query: list | None
-    q_entropy: float
+    q_entropy: float | None
     marginal_entropy: float
     success_rate: float
     seconds: float
     strategy: str
     log_target: float | None = None
     n_components: int = 0
+    queries: list = field(default_factory=list)
+    predicted_success: float | None = None
+    would_stop: bool = False
+    strategy_info: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -84,47 +112,93 @@ class RoundRecord:
 class ActiveLearner:
     """Runs rounds of query → demonstration → refit on a :class:`World`.
 
+    Every round fits ``q`` (the paper's query problem, also the ``H2(q)``
+    monitor), evaluates the policy on the held-out starts, asks the strategy
+    for ranked queries and has the teacher demonstrate the first ``batch``
+    it can serve.
+
     Args:
         world: the simulated task.
-        strategy: ``"active"`` (the paper's query) or ``"random"`` (a uniformly
-            random feasible start; ``q`` is still fitted, to monitor ``H2(q)``).
-        seed: seeds the BGMM, the planner and the random strategy.
+        strategy: a name of :data:`planner.strategies.STRATEGIES` (``paper``: the
+            paper's query; ``random``: uniformly random feasible starts;
+            ``coverage``; ...) or a :class:`QueryStrategy`. Default: :func:`default_strategy`.
+        strategy_options: keyword options of the named strategy.
+        seed: seeds the BGMM, the planner and the strategy's draws.
         n_components, q_components, n_draws: BGMM components, components of
             ``q`` and draws per component (default: ``world.defaults``).
-        n_queries: queries returned per round (the first is demonstrated; the
-            others are fallbacks when the teacher cannot serve it).
+        n_queries: queries the multi-start returns per round.
+        batch: demonstrations per round (the strategy's first ``batch`` servable queries).
+        stabilizer: one of :data:`STABILIZERS`.
+        stop_at: the stopping rule's threshold on the monitor.
+        monitor_starts: size of the fixed region-prior sample of the monitor.
+        evaluate: ``policy -> held-out success`` (default ``world.success_rate``).
+        monitor_q: fit ``q`` every round even when the strategy does not need it
+            (its ``H2(q)`` is then recorded; ``False`` records ``None`` and saves the q fit).
         problem_options: passed to ``world.query_problem`` (e.g. ``beta``).
         planner_options: passed to :class:`planner.query.QueryPlanner`, over
             the world's defaults (:func:`planner.problems.planner_kwargs`).
+        policy_options: passed to :class:`models.bgmm.BGMMPolicy` (e.g. ``prune_dof=0``
+            for the paper's all-components predictive).
     """
 
     def __init__(
         self,
         world: World,
         *,
-        strategy: str = "active",
+        strategy: str | QueryStrategy | None = None,
+        strategy_options: dict | None = None,
         seed: int = 0,
         n_components: int | None = None,
         q_components: int | None = None,
         n_draws: int | None = None,
         n_queries: int = 3,
+        batch: int = 1,
+        stabilizer: str = "calibrated",
+        stop_at: float = 0.95,
+        monitor_starts: int = 200,
+        evaluate: Callable | None = None,
+        monitor_q: bool = True,
         problem_options: dict | None = None,
         planner_options: dict | None = None,
         policy_options: dict | None = None,
     ):
-        if strategy not in STRATEGIES:
-            raise InvalidInputError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+        if strategy is None:
+            strategy = default_strategy(world)
+        if isinstance(strategy, str):
+            strategy = STRATEGY_ALIASES.get(strategy, strategy)
+        self.strategy = make_strategy(strategy, **(strategy_options or {}))
+        if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+            raise InvalidInputError(f"batch (demonstrations per round) must be an integer >= 1, got {batch!r}")
+        if stabilizer not in STABILIZERS:
+            raise InvalidInputError(f"stabilizer must be one of {STABILIZERS}, got {stabilizer!r}")
+        if not (isinstance(stop_at, (int, float)) and 0.0 < stop_at <= 1.0):
+            raise InvalidInputError(f"stop_at must be in (0, 1], got {stop_at!r}")
         defaults = world.defaults
         n_components = n_components or defaults["n_components"]
         q_components = q_components or defaults["q_components"]
         n_draws = n_draws or defaults["n_draws"]
         self.world = world
-        self.strategy = strategy
+        self.model = world.planning_model() if callable(getattr(world, "planning_model", None)) else None
+        if self.strategy.needs_model and self.model is None:
+            raise InvalidInputError(
+                f"strategy {self.strategy.name!r} needs the task's planning model; task kind "
+                f"{getattr(world.task, 'kind', '?')!r} has none (try 'paper' or 'random')")
         self.seed = int(seed)
         self.n_queries = int(n_queries)
+        self.batch = int(batch)
+        self.stabilizer = stabilizer
+        self.stop_at = float(stop_at)
+        self.evaluate = world.success_rate if evaluate is None else evaluate
+        self.monitor_q = bool(monitor_q)
         self.rng = np.random.default_rng([self.seed, 7])
+        self.monitor = None
+        if self.model is not None:
+            mrng = np.random.default_rng([self.seed, 11])
+            self.monitor = np.array([world.random_start(mrng) for _ in range(int(monitor_starts))])
         self.policy = BGMMPolicy(n_components, random_state=self.seed, **(policy_options or {}))
         self.demonstrations = [world.demonstrate(s) for s in world.initial_starts()]
+        self._base_tracker = world.stabilizer()
+        self.tracker = self._base_tracker
         self._fit()
         problem = world.query_problem(self.policy, **(problem_options or {}))
         opts = planner_kwargs(defaults)
@@ -132,15 +206,24 @@ class ActiveLearner:
                      "feasibility": problem.feasibility})
         opts.update(planner_options or {})
         self.planner = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high, **opts)
-        self.tracker = world.stabilizer()
         self.results: list[QueryResult] = []
+        self.strategy_results: list[StrategyResult] = []
         self.history: list[RoundRecord] = []
         self.demonstrated_from: list[np.ndarray] = []
 
+    @property
+    def strategy_name(self) -> str:
+        return self.strategy.name
+
+    def _data(self) -> tuple[np.ndarray, np.ndarray]:
+        return (np.concatenate([d.states for d in self.demonstrations]),
+                np.concatenate([d.actions for d in self.demonstrations]))
+
     def _fit(self) -> None:
-        states = np.concatenate([d.states for d in self.demonstrations])
-        actions = np.concatenate([d.actions for d in self.demonstrations])
+        states, actions = self._data()
         self.policy.fit(states, actions)
+        if self.stabilizer == "calibrated":
+            self.tracker = CalibratedTracker(self._base_tracker).fit(states, actions)
 
     @property
     def poe(self) -> ProductOfExperts:
@@ -149,71 +232,98 @@ class ActiveLearner:
     def marginal_entropy(self) -> float:
         return float(renyi2(self.policy.state_marginal_.moment_matched()))
 
+    def predicted_success(self) -> float | None:
+        """The monitor: predicted success from the fixed region-prior starts (``None`` without a model)."""
+        if self.model is None:
+            return None
+        return float(np.mean(self.model.simulate(self.poe, self.monitor).success))
+
     def plan(self) -> QueryResult:
         init = self.results[-1].q if self.results else None
         res = self.planner.plan(n_queries=self.n_queries, init_q=init, round_index=len(self.results))
         self.results.append(res)
         return res
 
-    def _demonstrate_next(self, res: QueryResult, notes: list, keep: bool = True) -> np.ndarray | None:
-        """Ask the teacher; on failure, offer the next-ranked query (or the next random start).
+    def context(self, result: QueryResult | None) -> QueryContext:
+        """What the strategy sees this round (no held-out starts, no simulator, no teacher)."""
+        return QueryContext(
+            policy=self.policy,
+            rollout_policy=self.poe,
+            low=np.asarray(self.planner.low, dtype=float),
+            high=np.asarray(self.planner.high, dtype=float),
+            sample=lambda n: np.array([self.world.random_start(self.rng) for _ in range(int(n))]),
+            result=result,
+            model=self.model,
+            demonstrated=self._data()[0],
+        )
+
+    def _demonstrate(self, options: np.ndarray, notes: list, keep: bool = True) -> list[np.ndarray]:
+        """Ask the teacher from each ranked option until ``batch`` are served.
 
         Every query the teacher cannot serve is noted with the reason. With
-        ``keep=False`` the demonstration only validates the query (plan-only runs).
+        ``keep=False`` the demonstration only validates the first query (the last round).
         """
-        if self.strategy == "active":
-            options = [np.array(q.x) for q in res.queries] + [
-                np.array(c.x) for c in res.candidates if c not in res.queries
-            ]
-        else:
-            options = [self.world.random_start(self.rng) for _ in range(10)]
+        served: list[np.ndarray] = []
+        want = self.batch if keep else 1
         for x in options:
+            x = np.array(x, dtype=float)
             try:
                 demo = self.world.demonstrate(x)
             except ActiveBGMMError as exc:
                 notes.append({"query": x.tolist(), "rejected": str(exc)})
                 continue
+            served.append(x)
             if keep:
                 self.demonstrations.append(demo)
                 self.demonstrated_from.append(x)
-            return x
-        return None
+            if len(served) == want:
+                break
+        return served
 
-    def round(self, iteration: int, demonstrate: bool, carried_seconds: float = 0.0) -> RoundRecord:
-        """Plan and evaluate the current model; optionally get the next demonstration and refit."""
+    def round(self, iteration: int, demonstrate: bool, carried_seconds: float = 0.0, until: bool = False) -> RoundRecord:
+        """Plan and evaluate the current model; optionally get the next demonstrations.
+
+        With ``until=True`` a round whose stopping rule holds only validates its query.
+        """
         t0 = time.perf_counter()
         n_fit = len(self.demonstrations)
         notes: list = []
-        res = self.plan()
-        rate = self.world.success_rate(self.poe)
-        x = None
-        if demonstrate:
-            x = self._demonstrate_next(res, notes)
-        elif self.strategy == "active":  # plan only: the first query the teacher can serve (validated)
-            x = self._demonstrate_next(res, notes, keep=False)
-        query = None if x is None else x.tolist()
-        # a random start is no candidate: evaluate the target there
-        log_target = None if x is None else float(self.planner.target.evaluate(x[None])[0])
+        res = self.plan() if (self.monitor_q or self.strategy.needs_result) else None
+        rate = float(self.evaluate(self.poe))
+        monitor = self.predicted_success()
+        stop = monitor is not None and monitor >= self.stop_at
+        demonstrate = demonstrate and not (until and stop)
+        sres = self.strategy.query(self.context(res), k=self.batch)
+        self.strategy_results.append(sres)
+        served = self._demonstrate(sres.queries, notes, keep=demonstrate)
+        x = served[0] if served else None
         rec = RoundRecord(
             iteration=iteration,
             n_demos=n_fit,
-            query=query,
-            q_entropy=res.q_entropy,
+            query=None if x is None else x.tolist(),
+            q_entropy=None if res is None else res.q_entropy,
             marginal_entropy=self.marginal_entropy(),
             success_rate=rate,
             seconds=carried_seconds + time.perf_counter() - t0,
-            strategy=self.strategy,
-            log_target=log_target,
+            strategy=self.strategy.name,
+            # a start that is no multi-start candidate: evaluate the target there
+            log_target=None if x is None else float(self.planner.target.evaluate(x[None])[0]),
             n_components=int(self.policy.predictive_.n_components),
+            queries=[s.tolist() for s in served],
+            predicted_success=monitor,
+            would_stop=stop,
+            strategy_info=dict(sres.info),
             notes=notes,
         )
         return rec
 
-    def run(self, iterations: int, on_round: Callable[[RoundRecord], None] | None = None, progress: bool = False) -> list[RoundRecord]:
+    def run(self, iterations: int, on_round: Callable[[RoundRecord], None] | None = None, progress: bool = False,
+            until: bool = False) -> list[RoundRecord]:
         """``iterations`` rounds of demonstration and refit; ``iterations + 1`` records.
 
         Record ``k`` describes the model fitted on the initial demonstrations
-        plus ``k`` queried ones, and the query it asks for next.
+        plus ``k`` rounds of queried ones, and the query it asks for next. With
+        ``until=True`` the loop also ends at the first round whose stopping rule holds.
         """
         if iterations < 0:
             raise InvalidInputError(f"iterations must be >= 0, got {iterations}")
@@ -221,20 +331,22 @@ class ActiveLearner:
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=iterations + 1, desc=f"{self.strategy} seed {self.seed}", unit="round", leave=False)
+            bar = tqdm(total=iterations + 1, desc=f"{self.strategy.name} seed {self.seed}", unit="round", leave=False)
         carried = 0.0
         for it in range(iterations + 1):
-            rec = self.round(it, demonstrate=it < iterations, carried_seconds=carried)
+            rec = self.round(it, demonstrate=it < iterations, carried_seconds=carried, until=until)
             self.history.append(rec)
             if on_round is not None:
                 on_round(rec)
-            t0 = time.perf_counter()
-            if it < iterations:
-                self._fit()
-            carried = time.perf_counter() - t0
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix(success=f"{rec.success_rate:.2f}", H2q=f"{rec.q_entropy:.2f}")
+                bar.set_postfix(success=f"{rec.success_rate:.2f}",
+                                H2q="-" if rec.q_entropy is None else f"{rec.q_entropy:.2f}")
+            if it == iterations or (until and rec.would_stop):
+                break
+            t0 = time.perf_counter()
+            self._fit()
+            carried = time.perf_counter() - t0
         if bar is not None:
             bar.close()
         return self.history

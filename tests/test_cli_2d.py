@@ -29,8 +29,8 @@ def test_two_round_loop_writes_a_consistent_history_for_both_strategies(two_roun
     status, out = two_rounds
     assert status == 0
     history = json.loads((out / "history.json").read_text())
-    assert {r["strategy"] for r in history} == {"active", "random"}
-    for strategy in ("active", "random"):
+    assert {r["strategy"] for r in history} == {"coverage", "random"}  # "both": the default and random
+    for strategy in ("coverage", "random"):
         rows = [r for r in history if r["strategy"] == strategy]
         assert [r["iteration"] for r in rows] == [0, 1, 2]
         assert [r["n_demos"] for r in rows] == [2, 3, 4]
@@ -41,11 +41,11 @@ def test_two_round_loop_writes_a_consistent_history_for_both_strategies(two_roun
         assert all(len(r["query"]) == 2 for r in rows[:2])
     summary = json.loads((out / "queries.json").read_text())
     assert len(summary["runs"]) == 2 and all(len(run["rounds"]) == 3 for run in summary["runs"])
-    # the demonstrated active query is the planned first query (or a recorded fallback)
-    active = summary["runs"][0]
-    for rnd, row in zip(active["rounds"], active["history"]):
-        if row["query"] is not None and not row["notes"]:
-            assert row["query"] == rnd["queries"][0]["x"]
+    # the demonstrated query is the strategy's first query (or a recorded fallback)
+    for run in summary["runs"]:
+        for rnd, row in zip(run["rounds"], run["history"]):
+            if row["query"] is not None and not row["notes"]:
+                assert row["query"] == rnd["strategy_queries"][0]["x"]
 
 
 def test_queried_points_are_feasible_and_different_between_strategies(two_rounds):
@@ -55,7 +55,7 @@ def test_queried_points_are_feasible_and_different_between_strategies(two_rounds
     for r in history:
         if r["query"] is not None:
             assert task.is_free(np.array(r["query"]), task.query_margin)
-    act = [r["query"] for r in history if r["strategy"] == "active" and r["query"]]
+    act = [r["query"] for r in history if r["strategy"] == "coverage" and r["query"]]
     rnd = [r["query"] for r in history if r["strategy"] == "random" and r["query"]]
     assert act != rnd
 

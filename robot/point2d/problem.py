@@ -15,8 +15,11 @@ __all__ = ["DEFAULTS", "point2d_problem"]
 #: (None: the fit's own default), extra uniform IPOPT starts, and options of the
 #: multi-start IPOPT (:class:`~planner.multistart.MultiStartSolver`); turned into
 #: :class:`~planner.query.QueryPlanner` arguments by :func:`planner.problems.planner_kwargs`.
+#: 20 BGMM components: a generous truncation of the Dirichlet-process prior, which
+#: leaves unused components with prior-only weight (pruned from the predictive); with
+#: 8 the policy under-fits from ~12 demonstrations on (README, learning curves).
 #: Measured trade-offs in README.md.
-DEFAULTS = {"n_components": 8, "q_components": 6, "n_draws": 8, "qfit_max_iter": None, "extra_starts": 6,
+DEFAULTS = {"n_components": 20, "q_components": 6, "n_draws": 8, "qfit_max_iter": None, "extra_starts": 6,
             "solver_options": {}}
 
 

@@ -8,6 +8,7 @@ from models.poe import LinearTracker
 from planner.problems import Problem
 from robot.demonstration import Demonstration
 from robot.point2d.held_out import held_out_starts
+from robot.point2d.planning_model import PointPlanningModel
 from robot.point2d.problem import DEFAULTS, point2d_problem
 from robot.point2d.rollout import rollout, success_rate
 from robot.point2d.teacher import PointTeacher
@@ -43,6 +44,10 @@ class Point2DWorld:
     def query_problem(self, policy, **options) -> Problem:
         """The task's query problem for ``policy`` (:func:`robot.point2d.problem.point2d_problem`; options: ``beta``)."""
         return point2d_problem(self.task, policy, **options)
+
+    def planning_model(self) -> PointPlanningModel:
+        """The planner's own model of a rollout (point dynamics and rectangles; no MuJoCo)."""
+        return PointPlanningModel(self.task)
 
     def held_out_starts(self) -> np.ndarray:
         return held_out_starts(self.task)

@@ -26,7 +26,8 @@ A task is read from a TOML table (see ``robot/tasks/reach2d.toml``)::
     max_time = 10.0          # seconds before a rollout is declared a timeout
     max_speed = 1.0          # per-axis actuator limit |u_i| <= max_speed
     [query]
-    margin = 0.05            # clearance a query must keep from the obstacles
+    margin = 0.05            # clearance a query must keep from the obstacles (default: teacher.margin,
+                             # so that the teacher's first step from a query is not straight away from a wall)
     [held_out]
     n = 50
     seed = 0
@@ -169,7 +170,8 @@ class Point2DTask:
         demonstration_starts: starts of the initial demonstrations.
         teacher: teacher options.
         rollout: rollout options.
-        query_margin: clearance a query must keep from every obstacle.
+        query_margin: clearance a query must keep from every obstacle (the
+            ``[query]`` table's, by default the teacher's margin).
         held_out: configuration of :func:`robot.point2d.held_out.held_out_starts`.
         source: where the task was read from (for messages only).
     """
@@ -381,7 +383,7 @@ class _Parser(TableParser):
         teacher = self.teacher(data.get("teacher", {}))
         rollout = self.rollout(data.get("rollout", {}), dt)
         query_margin = self.number(
-            self.table(data.get("query", {}), "query", {"margin"}, set()).get("margin", 0.05),
+            self.table(data.get("query", {}), "query", {"margin"}, set()).get("margin", teacher.margin),
             "query.margin", nonneg=True)
         held_out = self.held_out(data.get("held_out", {}))
 

@@ -1,0 +1,330 @@
+#!/usr/bin/env python
+"""Learning curves of the query strategies on the 2D layouts, with paired seeds.
+
+Every (layout, strategy, seed) run starts from the task's initial demonstrations,
+is evaluated on the same held-out starts (``--held-out`` drawn once per layout
+with a fixed seed) and fits its BGMM with random_state = seed, so strategies
+differ only in where they ask. Each round is appended to ``<out>.jsonl`` as it
+finishes; the summary goes to ``<out>.json`` and the figure to ``--figure``.
+
+The ``oracle`` row is a reference that *uses the teacher*: each round it
+demonstrates from ``--oracle-candidates`` random starts, refits on each, and
+keeps the one with the best success on validation starts (drawn with another
+seed, disjoint from the held-out ones). No strategy of the tool does this.
+
+Held-out success is judged by the planning model (``--evaluator model``, the
+point dynamics and rectangles in closed form; ``tests/test_planning_model.py``
+pins its agreement with MuJoCo) or by MuJoCo rollouts (``--evaluator mujoco``,
+~15x slower). Strategies never see the held-out starts or the evaluator.
+
+    python bench/learning_curves.py                               # full: 3 layouts x 10 seeds x 15 rounds
+    python bench/learning_curves.py --seeds 2 --rounds 2 --strategies coverage,random   # reduced (CI)
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import hashlib  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+LAYOUTS = ("reach2d", "reach2d_corridor", "reach2d_maze")
+STRATEGIES = ("coverage", "paper", "random", "oracle")
+HELD_OUT_SEED, VALIDATION_SEED = 1000, 2000
+
+
+def held_out(task, n: int, seed: int) -> np.ndarray:
+    from robot.point2d.held_out import held_out_starts
+
+    return np.asarray(held_out_starts(task, n, seed))
+
+
+def evaluator(task, starts: np.ndarray, kind: str):
+    """``policy -> success rate`` from ``starts`` by the planning model or MuJoCo."""
+    if kind == "model":
+        from robot.point2d.planning_model import PointPlanningModel
+
+        model = PointPlanningModel(task)
+        return lambda policy: float(np.mean(model.simulate(policy, starts).success))
+    from robot.point2d.rollout import success_rate
+
+    return lambda policy: success_rate(task, policy, starts, mode="mean")
+
+
+class OracleLearner:
+    """The greedy oracle (uses the teacher): the best of ``n`` random candidates on validation starts."""
+
+    def __init__(self, learner, validate, n_candidates: int):
+        self.learner, self.validate, self.n = learner, validate, n_candidates
+
+    def step(self) -> list:
+        from models.errors import ActiveBGMMError
+
+        lr = self.learner
+        best, best_rate, tried = None, -1.0, []
+        for x in lr.context(None).sample(self.n):
+            try:
+                demo = lr.world.demonstrate(x)
+            except ActiveBGMMError:
+                continue
+            lr.demonstrations.append(demo)
+            lr._fit()
+            rate = self.validate(lr.poe)
+            lr.demonstrations.pop()
+            tried.append(rate)
+            if rate > best_rate:
+                best, best_rate = (x, demo), rate
+        if best is not None:
+            lr.demonstrations.append(best[1])
+        lr._fit()
+        return [] if best is None else [best[0].tolist()]
+
+
+def run_one(job: dict) -> list[dict]:
+    """One (layout, strategy, seed) learning curve; appends each round to ``job['log']``."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    from planner.loop import ActiveLearner
+    from robot.registry import make_world
+    from robot.tasks import load_task
+
+    task = load_task(job["layout"])
+    world = make_world(task, seed=job["seed"])
+    starts = held_out(task, job["held_out"], HELD_OUT_SEED)
+    evaluate = evaluator(task, starts, job["evaluator"])
+    name = job["strategy"]
+    base_name, options = parse_spec(name)
+    learner = ActiveLearner(world, strategy="random" if name == "oracle" else base_name, seed=job["seed"],
+                            strategy_options=options,
+                            evaluate=evaluate, monitor_q=job["monitor_q"], batch=job["batch"],
+                            planner_options={"n_jobs": 1})
+    oracle = None
+    if name == "oracle":
+        val = held_out(task, job["held_out"] // 2, VALIDATION_SEED)
+        oracle = OracleLearner(learner, evaluator(task, val, "model"), job["oracle_candidates"])
+    rows = []
+    base = {"layout": job["layout"], "strategy": name, "seed": job["seed"],
+            "held_out_sha": hashlib.sha256(starts.tobytes()).hexdigest()[:16],
+            "initial_sha": hashlib.sha256(np.concatenate([d.states for d in learner.demonstrations]).tobytes()).hexdigest()[:16]}
+    t0 = time.perf_counter()
+    for it in range(job["rounds"] + 1):
+        last = it == job["rounds"]
+        if oracle is None:
+            rec = learner.round(it, demonstrate=not last)
+            row = base | {"round": it, "n_demos": rec.n_demos, "success": rec.success_rate,
+                          "predicted_success": rec.predicted_success, "would_stop": rec.would_stop,
+                          "q_entropy": rec.q_entropy, "queries": rec.queries}
+            if not last:
+                learner._fit()
+        else:
+            n_demos = len(learner.demonstrations)
+            rate = evaluate(learner.poe)
+            row = base | {"round": it, "n_demos": n_demos, "success": rate,
+                          "predicted_success": learner.predicted_success(), "would_stop": False,
+                          "q_entropy": None, "queries": [] if last else oracle.step()}
+        row["seconds"] = time.perf_counter() - t0
+        rows.append(row)
+        with open(job["log"], "a") as fh:
+            fh.write(json.dumps(row) + "\n")
+    return rows
+
+
+def parse_spec(spec: str) -> tuple[str, dict]:
+    """``"coverage@radius=0.2,n_candidates=100"`` -> ``("coverage", {"radius": 0.2, "n_candidates": 100})``."""
+    name, _, rest = spec.partition("@")
+    options = {}
+    for item in filter(None, rest.split(";")):
+        key, _, value = item.partition("=")
+        options[key] = json.loads(value)
+    return name, options
+
+
+def first_reaching(curve: np.ndarray, demos: np.ndarray, level: float) -> float:
+    hit = np.flatnonzero(curve >= level)
+    return float(demos[hit[0]]) if len(hit) else np.inf
+
+
+def summarise(rows: list[dict], file=sys.stdout) -> dict:
+    """Per layout and strategy: mean ± SE per round, demos to 80/90 % (median), paired difference to random."""
+    out: dict = {}
+    layouts = sorted({r["layout"] for r in rows}, key=lambda l: (l not in LAYOUTS, LAYOUTS.index(l) if l in LAYOUTS else l))
+    for layout in layouts:
+        R = [r for r in rows if r["layout"] == layout]
+        strategies = [s for s in STRATEGIES if any(r["strategy"] == s for r in R)]
+        strategies += sorted({r["strategy"] for r in R} - set(strategies))
+        curves, demos = {}, {}
+        for s in strategies:
+            seeds = sorted({r["seed"] for r in R if r["strategy"] == s})
+            rounds = sorted({r["round"] for r in R if r["strategy"] == s})
+            C = np.full((len(seeds), len(rounds)), np.nan)
+            Dm = np.full((len(seeds), len(rounds)), np.nan)
+            for r in R:
+                if r["strategy"] == s:
+                    C[seeds.index(r["seed"]), rounds.index(r["round"])] = r["success"]
+                    Dm[seeds.index(r["seed"]), rounds.index(r["round"])] = r["n_demos"]
+            curves[s], demos[s] = (seeds, C), Dm
+        print(f"\n## {layout}: held-out success (mean ± SE over seeds) by demonstrations", file=file)
+        n_rounds = max(c.shape[1] for _, c in curves.values())
+        ref = demos[strategies[0]][0]
+        head = "| demos | " + " | ".join(strategies) + " | " + " | ".join(
+            f"{s} − random" for s in strategies if s != "random" and "random" in curves) + " |"
+        print(head, file=file)
+        print("|" + "---|" * (head.count("|") - 1), file=file)
+        layout_out = {"strategies": {}, "paired_to_random": {}}
+        for j in range(n_rounds):
+            cells = []
+            for s in strategies:
+                C = curves[s][1]
+                if j < C.shape[1]:
+                    v = C[:, j]
+                    cells.append(f"{np.nanmean(v):.2f} ± {np.nanstd(v, ddof=1) / np.sqrt(np.sum(~np.isnan(v))) if len(v) > 1 else 0:.2f}")
+                else:
+                    cells.append("–")
+            for s in strategies:
+                if s == "random" or "random" not in curves:
+                    continue
+                d = paired(curves[s], curves["random"], j)
+                cells.append("–" if d is None else f"{d[0]:+.2f} ± {d[1]:.2f}")
+            n_d = int(ref[j]) if j < len(ref) else "–"
+            print(f"| {n_d} | " + " | ".join(cells) + " |", file=file)
+        print(f"\n{layout}: demonstrations to reach 80 % / 90 % (median over seeds; mean curve in brackets)", file=file)
+        for s in strategies:
+            seeds, C = curves[s]
+            D = demos[s]
+            lv = {}
+            for level in (0.8, 0.9):
+                per_seed = [first_reaching(C[i], D[i], level) for i in range(len(seeds))]
+                med = float(np.median(per_seed))
+                mean_curve = first_reaching(np.nanmean(C, axis=0), D[0], level)
+                lv[str(level)] = {"median": med, "mean_curve": mean_curve}
+            fmt = lambda v: "not reached" if not np.isfinite(v) else f"{v:.0f}"  # noqa: E731
+            print(f"  {s:<20} 80 %: {fmt(lv['0.8']['median'])} [{fmt(lv['0.8']['mean_curve'])}]   "
+                  f"90 %: {fmt(lv['0.9']['median'])} [{fmt(lv['0.9']['mean_curve'])}]", file=file)
+            layout_out["strategies"][s] = {"seeds": seeds, "success": C.tolist(), "n_demos": D.tolist(), "reach": lv}
+        for s in strategies:
+            if s != "random" and "random" in curves:
+                layout_out["paired_to_random"][s] = [paired(curves[s], curves["random"], j) for j in range(n_rounds)]
+        mon = [(r["predicted_success"], r["success"]) for r in R if r.get("predicted_success") is not None]
+        if len(mon) > 2:
+            m = np.array(mon)
+            corr = float(np.corrcoef(m[:, 0], m[:, 1])[0, 1])
+            layout_out["monitor_correlation"] = corr
+            print(f"  monitor (predicted success) vs held-out success: Pearson r = {corr:.3f} over {len(m)} rounds", file=file)
+        hq = [(r["q_entropy"], r["success"]) for r in R if r.get("q_entropy") is not None]
+        if len(hq) > 2:
+            m = np.array(hq)
+            layout_out["q_entropy_correlation"] = float(np.corrcoef(m[:, 0], m[:, 1])[0, 1])
+            print(f"  H2(q) vs held-out success: Pearson r = {layout_out['q_entropy_correlation']:.3f} over {len(m)} rounds",
+                  file=file)
+        out[layout] = layout_out
+    return out
+
+
+def paired(a, b, j):
+    """Mean and SE of the per-seed difference ``a - b`` at round ``j`` over the seeds both have."""
+    (sa, Ca), (sb, Cb) = a, b
+    common = sorted(set(sa) & set(sb))
+    if j >= Ca.shape[1] or j >= Cb.shape[1] or not common:
+        return None
+    d = np.array([Ca[sa.index(s), j] - Cb[sb.index(s), j] for s in common])
+    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    return (float(np.mean(d)), se)
+
+
+def figure(summary: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    layouts = list(summary)
+    fig, axes = plt.subplots(1, len(layouts), figsize=(4.5 * len(layouts), 3.8), squeeze=False)
+    for ax, layout in zip(axes[0], layouts):
+        for s, d in summary[layout]["strategies"].items():
+            C, D = np.array(d["success"]), np.array(d["n_demos"])
+            m = np.nanmean(C, axis=0)
+            se = np.nanstd(C, axis=0, ddof=1) / np.sqrt(len(C)) if len(C) > 1 else np.zeros_like(m)
+            x = D[0]
+            ls = ":" if s == "oracle" else "-"
+            ax.plot(x, m, ls, label=s + (" (uses the teacher)" if s == "oracle" else ""))
+            ax.fill_between(x, m - se, m + se, alpha=0.2)
+        ax.axhline(0.9, color="k", lw=0.5, ls="--")
+        ax.set_title(layout)
+        ax.set_xlabel("demonstrations")
+        ax.set_ylim(0, 1)
+    axes[0][0].set_ylabel("held-out success")
+    axes[0][0].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--layouts", default=",".join(LAYOUTS))
+    p.add_argument("--strategies", default=",".join(STRATEGIES),
+                   help="comma-separated; a strategy's options after '@', separated by ';' (coverage@radius=0.2)")
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--rounds", type=int, default=15)
+    p.add_argument("--held-out", type=int, default=100)
+    p.add_argument("--batch", type=int, default=1)
+    p.add_argument("--evaluator", choices=("model", "mujoco"), default="model")
+    p.add_argument("--oracle-candidates", type=int, default=10)
+    p.add_argument("--monitor-q", action="store_true", help="fit q every round for every strategy (H2(q) in the rows)")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--out", type=Path, default=Path("bench/results/learning_curves"))
+    p.add_argument("--figure", type=Path, default=None, help="default: <out>.png")
+    args = p.parse_args(argv)
+    from planner.strategies import STRATEGIES as KNOWN
+
+    strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    for s in strategies:
+        if parse_spec(s)[0] not in KNOWN and s != "oracle":
+            p.error(f"unknown strategy {s!r}; known: {', '.join(sorted(KNOWN))}, oracle")
+    if args.seeds < 1 or args.rounds < 0 or args.held_out < 2 or args.jobs < 1:
+        p.error("--seeds, --jobs >= 1, --rounds >= 0, --held-out >= 2")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    log = args.out.with_suffix(".jsonl")
+    log.write_text("")
+    jobs = [dict(layout=l, strategy=s, seed=sd, rounds=args.rounds, held_out=args.held_out, batch=args.batch,
+                 evaluator=args.evaluator, oracle_candidates=args.oracle_candidates, monitor_q=args.monitor_q,
+                 log=str(log))
+            for l in args.layouts.split(",") for sd in range(args.seeds) for s in strategies]
+    rows: list[dict] = []
+    t0 = time.perf_counter()
+    from tqdm import tqdm
+
+    with ProcessPoolExecutor(args.jobs) as ex:
+        for res in tqdm(ex.map(run_one, jobs), total=len(jobs), desc="runs", file=sys.stderr):
+            rows += res
+    seconds = time.perf_counter() - t0
+    summary = summarise(rows)
+    print(f"\n{len(jobs)} runs in {seconds:.0f} s ({args.jobs} processes, evaluator {args.evaluator})")
+    tmp = args.out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "seconds": seconds,
+                               "summary": summary, "rows": rows}, indent=1))
+    os.replace(tmp, args.out.with_suffix(".json"))
+    print("figure:", figure(summary, args.figure or args.out.with_suffix(".png")))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

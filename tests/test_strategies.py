@@ -1,0 +1,158 @@
+"""Query strategies: feasible queries on every layout, the pairing of the benchmark, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from models.errors import InvalidInputError
+from planner.loop import ActiveLearner
+from planner.strategies import STRATEGIES, CoverageStrategy, make_strategy
+from planner.strategies.coverage import farthest_first, greedy_coverage
+from robot.point2d.world import Point2DWorld
+from robot.tasks import load_task
+from robot.tasks.point2d import Point2DTask
+
+LAYOUTS = ["reach2d", "reach2d_corridor", "reach2d_maze"]
+
+
+def _feasible(task, x) -> bool:
+    """Independent check: inside the region, and the exact box distance to every rectangle >= the query margin."""
+    x = np.asarray(x, dtype=float)
+    if np.any(x < task.low) or np.any(x > task.high):
+        return False
+    for o in task.obstacles:
+        q = np.abs(x - np.asarray(o.center)) - np.asarray(o.half_size)
+        d = np.linalg.norm(np.maximum(q, 0.0)) + min(q.max(), 0.0)
+        if d < task.query_margin - 1e-9:
+            return False
+    return True
+
+
+def _queries(task, name, k=2, seed=0):
+    learner = ActiveLearner(Point2DWorld(task, seed=seed), strategy=name, seed=seed, batch=k,
+                            monitor_q=name == "paper", monitor_starts=50,
+                            strategy_options={"n_candidates": 60} if name in ("coverage", "rollout_uncertainty") else None,
+                            evaluate=lambda policy: 0.0, planner_options={"n_jobs": 1})
+    res = learner.plan() if learner.strategy.needs_result else None
+    return learner, learner.strategy.query(learner.context(res), k=k)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("name", sorted(STRATEGIES))
+def test_every_strategy_returns_feasible_ranked_queries(layout, name):
+    task = load_task(layout)
+    learner, res = _queries(task, name)
+    assert len(res.queries) >= 2 and res.queries.shape[1] == 2
+    assert all(_feasible(task, x) for x in res.queries), res.queries
+    assert not res.queries.flags.writeable
+
+
+def _random_task(seed: int) -> Point2DTask:
+    """A random layout: 1-3 rectangles in [-1, 1]², the goal and two starts clear of them."""
+    rng = np.random.default_rng(seed)
+    for _ in range(1000):
+        n = int(rng.integers(1, 4))
+        obstacles = [{"center": rng.uniform(-0.6, 0.6, 2).round(3).tolist(),
+                      "half_size": rng.uniform(0.05, 0.3, 2).round(3).tolist()} for _ in range(n)]
+        data = {"name": f"random{seed}", "kind": "point2d", "dt": 0.05,
+                "region": {"low": [-1.0, -1.0], "high": [1.0, 1.0]},
+                "goal": {"position": rng.uniform(-0.8, 0.8, 2).round(3).tolist(), "tolerance": 0.05},
+                "obstacles": obstacles,
+                "demonstrations": {"starts": rng.uniform(-0.9, 0.9, (2, 2)).round(3).tolist()},
+                "teacher": {"margin": 0.08}}
+        try:
+            from robot.tasks.loader import task_from_dict
+
+            task = task_from_dict(data, "random layout")
+            world = Point2DWorld(task)
+            for s in task.starts:
+                world.demonstrate(s)
+            return task
+        except Exception:  # an unlucky draw (start in an obstacle or without a path): draw again
+            continue
+    raise AssertionError("no random layout found")
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), name=st.sampled_from(["coverage", "random", "rollout_uncertainty"]))
+def test_strategies_are_feasible_on_random_layouts(seed, name):
+    task = _random_task(seed)
+    _, res = _queries(task, name, k=2, seed=seed % 7)
+    assert all(_feasible(task, x) for x in res.queries)
+
+
+def test_coverage_picks_the_densest_failing_neighbourhood_and_covers_greedily():
+    # hand-checkable: 5 failures clustered at 0, 3 at 10, 1 isolated at 20, successes elsewhere
+    X = np.array([[0.0], [0.01], [0.02], [0.03], [0.04], [10.0], [10.01], [10.02], [20.0], [5.0], [15.0]])
+    fail = np.array([1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0], dtype=bool)
+    picks, counts = greedy_coverage(X, fail, radius=0.5, k=3)
+    assert X[picks[0], 0] < 1 and counts.tolist() == [5.0, 3.0, 1.0]
+    assert 10 <= X[picks[1], 0] < 11 and X[picks[2], 0] == 20.0
+    # nothing failing: nothing picked; farthest-first spreads away from the reference
+    assert len(greedy_coverage(X, np.zeros(len(X), bool), 0.5, 3)[0]) == 0
+    idx = farthest_first(np.array([[0.0], [1.0], [2.0], [3.0]]), np.array([[0.0]]), 2)
+    assert idx.tolist() == [3, 1]
+
+
+def test_coverage_repairs_predicted_failures_and_reports_the_monitor():
+    task = load_task("reach2d")
+    learner, res = _queries(task, "coverage", k=1)
+    out = learner.model.simulate(learner.poe, res.queries[:1])
+    assert not out.success[0]  # the first query is a start the policy is predicted to fail from
+    assert 0.0 <= res.info["predicted_success"] <= 1.0 and res.scores[0] >= 1
+
+
+def test_bad_input_is_named():
+    with pytest.raises(InvalidInputError, match="unknown strategy 'bogus'"):
+        make_strategy("bogus")
+    with pytest.raises(InvalidInputError, match="no option 'radius'"):
+        make_strategy("random", radius=0.1)
+    with pytest.raises(InvalidInputError, match="'radius' must be a number"):
+        make_strategy("coverage", radius="wide")
+    with pytest.raises(InvalidInputError, match="'radius' must be finite and > 0"):
+        CoverageStrategy(radius=-1.0)
+    with pytest.raises(InvalidInputError, match="'n_candidates' must be an integer"):
+        CoverageStrategy(n_candidates=2.5)
+    task = load_task("reach2d")
+    learner, _ = _queries(task, "random", k=1)
+    with pytest.raises(InvalidInputError, match=r"k \(queries per round\) must be an integer >= 1"):
+        learner.strategy.query(learner.context(None), k=0)
+    with pytest.raises(InvalidInputError, match="needs the solved query problem"):
+        make_strategy("paper").query(learner.context(None), k=1)
+    with pytest.raises(InvalidInputError, match="batch"):
+        ActiveLearner(Point2DWorld(task), strategy="random", batch=0)
+    with pytest.raises(InvalidInputError, match="stabilizer"):
+        ActiveLearner(Point2DWorld(task), strategy="random", stabilizer="tight")
+
+
+def test_a_strategy_that_needs_a_model_is_refused_without_one():
+    task = load_task("reach2d")
+
+    class NoModel(Point2DWorld):
+        planning_model = None
+
+    with pytest.raises(InvalidInputError, match="needs the task's planning model"):
+        ActiveLearner(NoModel(task), strategy="coverage")
+    from planner.loop import default_strategy
+
+    assert default_strategy(NoModel(task)) == "paper" and default_strategy(Point2DWorld(task)) == "coverage"
+
+
+def test_batch_demonstrates_k_distinct_queries_per_round():
+    task = load_task("reach2d")
+    learner = ActiveLearner(Point2DWorld(task), strategy="coverage", batch=3, monitor_q=False,
+                            strategy_options={"n_candidates": 80}, evaluate=lambda p: 0.0, monitor_starts=20)
+    hist = learner.run(1)
+    assert hist[0].n_demos == 2 and hist[1].n_demos == 5 and len(hist[0].queries) == 3
+    assert len({tuple(q) for q in hist[0].queries}) == 3
+
+
+def test_until_stops_at_the_first_round_whose_rule_holds():
+    task = load_task("reach2d")
+    learner = ActiveLearner(Point2DWorld(task), strategy="random", monitor_q=False, stop_at=0.01,
+                            evaluate=lambda p: 0.0, monitor_starts=20)
+    hist = learner.run(5, until=True)
+    assert len(hist) == 1 and hist[0].would_stop and len(learner.demonstrations) == 2
