@@ -74,6 +74,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--n-components", type=int, default=None, help="BGMM components (default: per task)")
     p.add_argument("--q-components", type=int, default=None, help="components of q(x) (default: per task)")
     p.add_argument("--beta", type=float, default=1.0, help="weight of the region prior β (default 1)")
+    p.add_argument("--prune-dof", type=float, default=0.5,
+                   help="drop BGMM components whose Wishart dof grew by less than this over the prior "
+                        "(default 0.5; 0 keeps every component: the paper's all-components predictive, math.md §1)")
     p.add_argument("--jobs", type=int, default=None,
                    help="cores for the q fit and the IPOPT starts (default: all available; results do not depend on it)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of tables")
@@ -155,6 +158,8 @@ def main(argv=None) -> int:
             raise ValueError("--iterations must be >= 0, --repeats and --n-queries >= 1")
         if args.jobs is not None and args.jobs < 1:
             raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+        if not args.prune_dof >= 0:
+            raise ValueError(f"--prune-dof must be >= 0, got {args.prune_dof}")
         if args.batch < 1:
             raise ValueError(f"--batch must be >= 1, got {args.batch}")
         if not 0.0 < args.stop_at <= 1.0:
@@ -201,6 +206,7 @@ def main(argv=None) -> int:
                     stop_at=args.stop_at,
                     problem_options={"beta": args.beta},
                     planner_options={"n_jobs": args.jobs},
+                    policy_options={"prune_dof": args.prune_dof},
                 )
                 learners[(strategy, seed)] = learner
                 run = {"strategy": strategy, "seed": seed, "history": [], "rounds": []}

@@ -160,8 +160,9 @@ def first_reaching(curve: np.ndarray, demos: np.ndarray, level: float) -> float:
     return float(demos[hit[0]]) if len(hit) else np.inf
 
 
-def summarise(rows: list[dict], file=sys.stdout) -> dict:
+def summarise(rows: list[dict], file=None) -> dict:
     """Per layout and strategy: mean ± SE per round, demos to 80/90 % (median), paired difference to random."""
+    file = file or sys.stdout
     out: dict = {}
     layouts = sorted({r["layout"] for r in rows}, key=lambda l: (l not in LAYOUTS, LAYOUTS.index(l) if l in LAYOUTS else l))
     for layout in layouts:

@@ -156,3 +156,23 @@ def test_until_stops_at_the_first_round_whose_rule_holds():
                             evaluate=lambda p: 0.0, monitor_starts=20)
     hist = learner.run(5, until=True)
     assert len(hist) == 1 and hist[0].would_stop and len(learner.demonstrations) == 2
+
+
+def test_coverage_falls_back_to_exploration_when_nothing_is_predicted_to_fail():
+    from planner.strategies import QueryContext
+
+    class AlwaysSucceeds:
+        def simulate(self, policy, starts, record=False):
+            class Out:
+                success = np.ones(len(starts), dtype=bool)
+
+            return Out()
+
+    rng = np.random.default_rng(0)
+    ctx = QueryContext(policy=None, rollout_policy=None, low=np.zeros(2), high=np.ones(2),
+                       sample=lambda n: rng.uniform(0, 1, (n, 2)), model=AlwaysSucceeds(),
+                       demonstrated=np.array([[0.0, 0.0]]))
+    res = CoverageStrategy(n_candidates=100, fallbacks=1).query(ctx, k=1)
+    assert res.info["fallback"] == "farthest from the demonstrations" and res.info["predicted_success"] == 1.0
+    assert np.linalg.norm(res.queries[0]) > 1.2  # the far corner from the demonstrated origin
+    assert np.linalg.norm(res.queries[1] - res.queries[0]) > 0.5

@@ -1,8 +1,7 @@
 r"""Rollout-aware queries: where the current policy is predicted to fail, most densely.
 
 Each round the executed policy is rolled out, in the task's planning model,
-from :math:`M` candidate starts :math:`c_j` drawn from the region prior (plus
-the query problem's own optima, when solved). With :math:`f_j = 1` for a
+from :math:`M` candidate starts :math:`c_j` drawn from the region prior. With :math:`f_j = 1` for a
 predicted failure (collision, leaving the region, timeout) and distances
 scaled by the region's extent,
 
@@ -16,8 +15,8 @@ to repair many starts at once. A batch of :math:`k` queries is chosen greedily
 as a maximum coverage: after each pick the failures it covers no longer count.
 When every candidate is predicted to succeed there is nothing left to repair
 from the planning model's point of view, and the strategy falls back to the
-information density (the paper's ranked queries) or, without a solved query
-problem, to the candidates farthest from every demonstrated state.
+candidates farthest from every demonstrated state (and from each other). The
+queries do not depend on whether ``q`` was fitted this round.
 
 ``info["predicted_success"]`` is the fraction of region-prior candidates
 predicted to succeed (the monitor of :class:`planner.loop.ActiveLearner`).
@@ -88,38 +87,25 @@ class CoverageStrategy(QueryStrategy):
         self.radius = check_float("radius", radius, positive=True)
         self.fallbacks = check_int("fallbacks", fallbacks, minimum=0)
 
-    def candidates(self, context: QueryContext) -> tuple[np.ndarray, int]:
-        """Region-prior draws followed by the query problem's optima; and how many are draws."""
-        C = np.asarray(context.sample(self.n_candidates), dtype=float)
-        n_prior = len(C)
-        if context.result is not None and context.result.candidates:
-            C = np.concatenate([C, np.array([c.x for c in context.result.candidates], dtype=float)])
-        return C, n_prior
-
     def query(self, context: QueryContext, k: int = 1) -> StrategyResult:
         self._check(context, k)
-        C, n_prior = self.candidates(context)
+        C = np.asarray(context.sample(self.n_candidates), dtype=float)
         outcomes = context.model.simulate(context.rollout_policy, C)
         fail = ~np.asarray(outcomes.success, dtype=bool)
         scaled = (C - context.low) / (np.asarray(context.high) - np.asarray(context.low))
         n = k + self.fallbacks
         picks, counts = greedy_coverage(scaled, fail, self.radius, n)
-        info = {"predicted_success": float(np.mean(~fail[:n_prior])), "n_predicted_failures": int(fail.sum()),
+        info = {"predicted_success": float(np.mean(~fail)), "n_predicted_failures": int(fail.sum()),
                 "fallback": None}
         queries, scores = [C[picks]], [counts]
         if len(picks) < n:  # nothing (more) to repair: fall back as the module docstring says
-            rest = n - len(picks)
-            if context.result is not None and context.result.candidates:
-                ranked = list(context.result.queries) + [
-                    c for c in context.result.candidates if c not in context.result.queries]
-                X = np.array([q.x for q in ranked[:rest]], dtype=float)
-                info["fallback"] = "information density"
-            else:
-                demo = context.demonstrated
-                demo = (demo - context.low) / (np.asarray(context.high) - np.asarray(context.low)) if len(demo) else demo
-                idx = farthest_first(scaled[:n_prior], demo, rest)
-                X = C[idx]
-                info["fallback"] = "farthest from the demonstrations"
+            span = np.asarray(context.high) - np.asarray(context.low)
+            ref = [scaled[picks]]
+            if len(context.demonstrated):
+                ref.append((np.asarray(context.demonstrated) - context.low) / span)
+            left = np.setdiff1d(np.arange(len(C)), picks)
+            X = C[left[farthest_first(scaled[left], np.concatenate(ref), n - len(picks))]]
+            info["fallback"] = "farthest from the demonstrations"
             queries.append(X)
             scores.append(np.zeros(len(X)))
         return StrategyResult(queries=np.concatenate(queries), scores=np.concatenate(scores), info=info)

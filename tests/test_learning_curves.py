@@ -1,0 +1,75 @@
+"""The learning-curve benchmark: paired seeds, determinism, and a reduced run (the CI form of the experiment)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+import learning_curves as lc  # noqa: E402
+
+
+def _job(tmp_path, strategy, seed, rounds=2):
+    return dict(layout="reach2d", strategy=strategy, seed=seed, rounds=rounds, held_out=20, batch=1,
+                evaluator="model", oracle_candidates=3, monitor_q=False, log=str(tmp_path / "log.jsonl"))
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+
+
+def test_reduced_run_is_paired_and_summarised(tmp_path, capsys):
+    # 2 seeds x 2 rounds x 2 strategies through the script's own entry point, in 2 processes
+    out = tmp_path / "lc"
+    assert lc.main(["--layouts", "reach2d", "--strategies", "coverage,random", "--seeds", "2", "--rounds", "2",
+                    "--held-out", "20", "--jobs", "2", "--out", str(out)]) == 0
+    data = json.loads(out.with_suffix(".json").read_text())
+    rows = data["rows"]
+    assert len(rows) == 2 * 2 * 3
+    logged = [json.loads(line) for line in out.with_suffix(".jsonl").read_text().splitlines()]
+    assert len(logged) == len(rows)  # every round was written as it finished
+    for seed in (0, 1):
+        mine = [r for r in rows if r["seed"] == seed]
+        # the pairing: same held-out starts and initial demonstrations for every strategy ...
+        assert len({r["held_out_sha"] for r in mine}) == 1 and len({r["initial_sha"] for r in mine}) == 1
+        # ... and the same BGMM seed: round 0 (same data) gives the same held-out success
+        assert len({r["success"] for r in mine if r["round"] == 0}) == 1
+    assert out.with_suffix(".png").stat().st_size > 5_000
+    text = capsys.readouterr().out
+    assert "coverage − random" in text and "demonstrations to reach 80 % / 90 %" in text
+    summ = data["summary"]["reach2d"]
+    d = summ["paired_to_random"]["coverage"]
+    assert d[0] == [0.0, 0.0] and len(d) == 3
+
+
+def test_same_seed_gives_the_same_curve(tmp_path):
+    a = lc.run_one(_job(tmp_path, "coverage", 3))
+    b = lc.run_one(_job(tmp_path, "coverage", 3))
+    assert _strip(a) == _strip(b)
+    assert [r["n_demos"] for r in a] == [2, 3, 4]
+
+
+def test_oracle_reference_uses_validation_starts_disjoint_from_the_held_out_ones(tmp_path):
+    from robot.tasks import load_task
+
+    task = load_task("reach2d")
+    held = lc.held_out(task, 20, lc.HELD_OUT_SEED)
+    val = lc.held_out(task, 10, lc.VALIDATION_SEED)
+    assert not (np.abs(held[:, None] - val[None]).sum(-1) < 1e-12).any()
+    rows = lc.run_one(_job(tmp_path, "oracle", 0, rounds=1))
+    assert rows[1]["n_demos"] == 3 and len(rows[0]["queries"]) == 1
+
+
+def test_paired_difference_and_reach():
+    a = ([0, 1, 2], np.array([[0.5, 0.9], [0.4, 0.8], [0.6, 1.0]]))
+    b = ([0, 1, 2], np.array([[0.5, 0.7], [0.4, 0.7], [0.6, 0.7]]))
+    mean, se = lc.paired(a, b, 1)
+    assert mean == pytest.approx(0.2) and se == pytest.approx(np.std([0.2, 0.1, 0.3], ddof=1) / np.sqrt(3))
+    assert lc.first_reaching(np.array([0.2, 0.85, 0.95]), np.array([2, 3, 4]), 0.9) == 4
+    assert lc.first_reaching(np.array([0.2, 0.5]), np.array([2, 3]), 0.9) == np.inf
+    assert lc.parse_spec("coverage@radius=0.2;n_candidates=50") == ("coverage", {"radius": 0.2, "n_candidates": 50})
