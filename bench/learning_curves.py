@@ -19,6 +19,7 @@ pins its agreement with MuJoCo) or by MuJoCo rollouts (``--evaluator mujoco``,
 
     python bench/learning_curves.py                               # full: 3 layouts x 10 seeds x 15 rounds
     python bench/learning_curves.py --seeds 2 --rounds 2 --strategies coverage,random   # reduced (CI)
+    python bench/learning_curves.py --from a.json b.json --out merged               # one table and figure of several runs
 """
 
 from __future__ import annotations
@@ -113,13 +114,15 @@ def run_one(job: dict) -> list[dict]:
     learner = ActiveLearner(world, strategy="random" if name == "oracle" else base_name, seed=job["seed"],
                             strategy_options=options,
                             evaluate=evaluate, monitor_q=job["monitor_q"], batch=job["batch"],
+                            stabilizer=job.get("stabilizer", "calibrated"),
                             planner_options={"n_jobs": 1})
     oracle = None
     if name == "oracle":
         val = held_out(task, job["held_out"] // 2, VALIDATION_SEED)
         oracle = OracleLearner(learner, evaluator(task, val, "model"), job["oracle_candidates"])
     rows = []
-    base = {"layout": job["layout"], "strategy": name, "seed": job["seed"],
+    base = {"layout": job["layout"], "strategy": name, "seed": job["seed"], "evaluator": job["evaluator"],
+            "stabilizer": job.get("stabilizer", "calibrated"),
             "held_out_sha": hashlib.sha256(starts.tobytes()).hexdigest()[:16],
             "initial_sha": hashlib.sha256(np.concatenate([d.states for d in learner.demonstrations]).tobytes()).hexdigest()[:16]}
     t0 = time.perf_counter()
@@ -244,6 +247,9 @@ def paired(a, b, j):
     if j >= Ca.shape[1] or j >= Cb.shape[1] or not common:
         return None
     d = np.array([Ca[sa.index(s), j] - Cb[sb.index(s), j] for s in common])
+    d = d[np.isfinite(d)]  # a run still in progress (--from a .jsonl) has no value yet
+    if not len(d):
+        return None
     se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
     return (float(np.mean(d)), se)
 
@@ -288,12 +294,31 @@ def main(argv=None) -> int:
     p.add_argument("--held-out", type=int, default=100)
     p.add_argument("--batch", type=int, default=1)
     p.add_argument("--evaluator", choices=("model", "mujoco"), default="model")
+    p.add_argument("--stabilizer", choices=("calibrated", "fixed"), default="calibrated",
+                   help="the tracker's covariance in the executed product of experts (planner.loop.STABILIZERS)")
     p.add_argument("--oracle-candidates", type=int, default=10)
     p.add_argument("--monitor-q", action="store_true", help="fit q every round for every strategy (H2(q) in the rows)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", type=Path, default=Path("bench/results/learning_curves"))
     p.add_argument("--figure", type=Path, default=None, help="default: <out>.png")
+    p.add_argument("--from", dest="sources", type=Path, nargs="+", default=None,
+                   help="summarise the rows of earlier runs (their .json or .jsonl files) instead of running")
     args = p.parse_args(argv)
+    if args.sources:
+        rows = []
+        for src in args.sources:
+            if not src.is_file():
+                p.error(f"--from: no such file {src}")
+            text = src.read_text()
+            rows += ([json.loads(line) for line in text.splitlines() if line.strip()] if src.suffix == ".jsonl"
+                     else json.loads(text)["rows"])
+        summary = summarise(rows)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.out.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps({"sources": [str(s) for s in args.sources], "summary": summary, "rows": rows}, indent=1))
+        os.replace(tmp, args.out.with_suffix(".json"))
+        print("figure:", figure(summary, args.figure or args.out.with_suffix(".png")))
+        return 0
     from planner.strategies import STRATEGIES as KNOWN
 
     strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
@@ -306,7 +331,8 @@ def main(argv=None) -> int:
     log = args.out.with_suffix(".jsonl")
     log.write_text("")
     jobs = [dict(layout=l, strategy=s, seed=sd, rounds=args.rounds, held_out=args.held_out, batch=args.batch,
-                 evaluator=args.evaluator, oracle_candidates=args.oracle_candidates, monitor_q=args.monitor_q,
+                 evaluator=args.evaluator, stabilizer=args.stabilizer, oracle_candidates=args.oracle_candidates,
+                 monitor_q=args.monitor_q,
                  log=str(log))
             for l in args.layouts.split(",") for sd in range(args.seeds) for s in strategies]
     rows: list[dict] = []
