@@ -114,7 +114,7 @@ def run_one(job: dict) -> list[dict]:
     learner = ActiveLearner(world, strategy="random" if name == "oracle" else base_name, seed=job["seed"],
                             strategy_options=options,
                             evaluate=evaluate, monitor_q=job["monitor_q"], batch=job["batch"],
-                            stabilizer=job.get("stabilizer", "calibrated"),
+                            stabilizer=job.get("stabilizer", "calibrated"), n_components=job.get("n_components"),
                             planner_options={"n_jobs": 1})
     oracle = None
     if name == "oracle":
@@ -122,7 +122,7 @@ def run_one(job: dict) -> list[dict]:
         oracle = OracleLearner(learner, evaluator(task, val, "model"), job["oracle_candidates"])
     rows = []
     base = {"layout": job["layout"], "strategy": name, "seed": job["seed"], "evaluator": job["evaluator"],
-            "stabilizer": job.get("stabilizer", "calibrated"),
+            "stabilizer": job.get("stabilizer", "calibrated"), "n_components": job.get("n_components"),
             "held_out_sha": hashlib.sha256(starts.tobytes()).hexdigest()[:16],
             "initial_sha": hashlib.sha256(np.concatenate([d.states for d in learner.demonstrations]).tobytes()).hexdigest()[:16]}
     t0 = time.perf_counter()
@@ -294,6 +294,7 @@ def main(argv=None) -> int:
     p.add_argument("--held-out", type=int, default=100)
     p.add_argument("--batch", type=int, default=1)
     p.add_argument("--evaluator", choices=("model", "mujoco"), default="model")
+    p.add_argument("--n-components", type=int, default=None, help="BGMM components (default: the task kind's)")
     p.add_argument("--stabilizer", choices=("calibrated", "fixed"), default="calibrated",
                    help="the tracker's covariance in the executed product of experts (planner.loop.STABILIZERS)")
     p.add_argument("--oracle-candidates", type=int, default=10)
@@ -332,8 +333,7 @@ def main(argv=None) -> int:
     log.write_text("")
     jobs = [dict(layout=l, strategy=s, seed=sd, rounds=args.rounds, held_out=args.held_out, batch=args.batch,
                  evaluator=args.evaluator, stabilizer=args.stabilizer, oracle_candidates=args.oracle_candidates,
-                 monitor_q=args.monitor_q,
-                 log=str(log))
+                 monitor_q=args.monitor_q, n_components=args.n_components, log=str(log))
             for l in args.layouts.split(",") for sd in range(args.seeds) for s in strategies]
     rows: list[dict] = []
     t0 = time.perf_counter()
