@@ -16,6 +16,9 @@ from robot.tasks import load_task
 
 LAYOUTS = ["reach2d", "reach2d_corridor"]
 D = DEFAULTS["point2d"]
+#: The optimality checks evaluate the target on a 400 x 400 grid; they need a policy, not
+#: the kind's default size (20 components, ~5x the pairs and memory of 8).
+N_COMPONENTS = 8
 
 
 def _clearance_by_hand(x, task):
@@ -36,7 +39,7 @@ def planned(request):
     task = load_task(request.param)
     world = Point2DWorld(task)
     demos = [world.demonstrate(s) for s in world.initial_starts()]
-    policy = BGMMPolicy(D["n_components"], random_state=0).fit(
+    policy = BGMMPolicy(N_COMPONENTS, random_state=0).fit(
         np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
     )
     problem = build_problem(task, policy)
