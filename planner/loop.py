@@ -211,10 +211,6 @@ class ActiveLearner:
         self.history: list[RoundRecord] = []
         self.demonstrated_from: list[np.ndarray] = []
 
-    @property
-    def strategy_name(self) -> str:
-        return self.strategy.name
-
     def _data(self) -> tuple[np.ndarray, np.ndarray]:
         return (np.concatenate([d.states for d in self.demonstrations]),
                 np.concatenate([d.actions for d in self.demonstrations]))

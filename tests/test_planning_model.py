@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from models import BGMMPolicy, CalibratedTracker, LinearTracker, ProductOfExperts
-from models.errors import InvalidInputError
+from models.errors import ActiveBGMMError, InvalidInputError
 from robot.point2d.planning_model import VERDICTS, PointPlanningModel
 from robot.point2d.rollout import rollout
 from robot.point2d.teacher import PointTeacher
@@ -22,7 +22,7 @@ def _policy(task, n_random: int, seed: int):
     for s in starts:
         try:
             demos.append(teacher.demonstrate(s))
-        except Exception:  # a random start without a path: skip it (the teacher's own message)
+        except ActiveBGMMError:  # a random start without a path: skip it (the teacher's own message)
             continue
     S = np.concatenate([d.states for d in demos])
     A = np.concatenate([d.actions for d in demos])

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from models.errors import InvalidInputError
+from models.errors import ActiveBGMMError, InvalidInputError
 from planner.loop import ActiveLearner
 from planner.strategies import STRATEGIES, CoverageStrategy, make_strategy
 from planner.strategies.coverage import farthest_first, greedy_coverage
@@ -71,7 +71,7 @@ def _random_task(seed: int) -> Point2DTask:
             for s in task.starts:
                 world.demonstrate(s)
             return task
-        except Exception:  # an unlucky draw (start in an obstacle or without a path): draw again
+        except ActiveBGMMError:  # an unlucky draw (start in an obstacle or without a path): draw again
             continue
     raise AssertionError("no random layout found")
 

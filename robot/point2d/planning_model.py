@@ -76,8 +76,6 @@ class PointPlanningModel:
         self.n_substeps = max(1, math.ceil(task.dt / MAX_TIMESTEP - 1e-9))
         self.substep = task.dt / self.n_substeps
         self.alpha = self.substep * KV / POINT_MASS
-        self._centers = np.array([o.center for o in task.obstacles], dtype=float).reshape(-1, 2)
-        self._half = np.array([o.half_size for o in task.obstacles], dtype=float).reshape(-1, 2)
 
     @property
     def low(self) -> np.ndarray:
@@ -92,13 +90,10 @@ class PointPlanningModel:
         return self.task.sample_free(int(n), rng, self.task.query_margin)
 
     def _contact(self, x: np.ndarray) -> np.ndarray:
-        """Whether each point's sphere penetrates a rectangle (the exact box distance of
-        :meth:`~robot.tasks.point2d.Rectangle.signed_distance`, all rectangles at once)."""
-        if not len(self._centers):
+        """Whether each point's sphere penetrates a rectangle (the task's exact clearance)."""
+        if not self.task.obstacles:
             return np.zeros(len(x), dtype=bool)
-        q = np.abs(x[:, None, :] - self._centers) - self._half
-        d = np.sqrt(np.sum(np.maximum(q, 0.0) ** 2, axis=-1)) + np.minimum(q.max(axis=-1), 0.0)
-        return d.min(axis=1) < POINT_RADIUS
+        return self.task.clearance(x) < POINT_RADIUS
 
     def simulate(self, policy, starts, *, record: bool = False, max_time: float | None = None) -> Outcomes:
         """Roll ``policy.predict`` out from every row of ``starts`` at once.

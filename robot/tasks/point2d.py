@@ -48,6 +48,7 @@ from models.errors import InfeasibleError, InvalidInputError
 from robot.tasks.parsing import TableParser
 
 __all__ = [
+    "box_signed_distance",
     "Rectangle",
     "Region",
     "TeacherConfig",
@@ -60,6 +61,25 @@ _Vec2 = tuple[float, float]
 
 
 # ----------------------------------------------------------------------------- geometry
+
+
+def box_signed_distance(x: np.ndarray, centers: np.ndarray, half_sizes: np.ndarray) -> np.ndarray:
+    r"""Exact Euclidean signed distance of points to axis-aligned boxes, negative inside.
+
+    With :math:`q = |x - c| - h` (componentwise),
+
+    .. math::
+        d(x) = \lVert \max(q, 0) \rVert_2 + \min(\max(q_x, q_y), 0).
+
+    Args:
+        x: ``(N, 2)`` points.
+        centers, half_sizes: ``(M, 2)`` the boxes.
+
+    Returns:
+        ``(N, M)`` signed distances.
+    """
+    q = np.abs(np.asarray(x)[:, None, :] - centers) - half_sizes
+    return np.sqrt(np.sum(np.maximum(q, 0.0) ** 2, axis=-1)) + np.minimum(q.max(axis=-1), 0.0)
 
 
 @dataclass(frozen=True)
@@ -75,12 +95,7 @@ class Rectangle:
     half_size: _Vec2
 
     def signed_distance(self, x: np.ndarray) -> np.ndarray:
-        r"""Exact Euclidean signed distance, negative inside.
-
-        With :math:`q = |x - c| - h` (componentwise),
-
-        .. math::
-            d(x) = \lVert \max(q, 0) \rVert_2 + \min(\max(q_x, q_y), 0).
+        """Exact Euclidean signed distance, negative inside (:func:`box_signed_distance`).
 
         Args:
             x: ``(N, 2)`` points.
@@ -88,10 +103,7 @@ class Rectangle:
         Returns:
             ``(N,)`` signed distances.
         """
-        q = np.abs(x - np.asarray(self.center)) - np.asarray(self.half_size)
-        outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
-        inside = np.minimum(q.max(axis=-1), 0.0)
-        return outside + inside
+        return box_signed_distance(x, np.asarray([self.center]), np.asarray([self.half_size]))[:, 0]
 
     def inflated(self, margin: float) -> Rectangle:
         """The rectangle grown by ``margin`` on every side (a box, not a rounded box)."""
@@ -264,7 +276,8 @@ class Point2DTask:
         pts, single = _points(x)
         d = np.zeros((len(pts), 0))
         if self.obstacles:
-            d = np.stack([o.signed_distance(pts) for o in self.obstacles], axis=-1)
+            d = box_signed_distance(pts, np.array([o.center for o in self.obstacles]),
+                                    np.array([o.half_size for o in self.obstacles]))
         return d[0] if single else d
 
     def clearance(self, x: np.ndarray) -> np.ndarray | float:
