@@ -144,3 +144,16 @@ def test_a_query_the_teacher_cannot_serve_is_noted_and_the_next_one_offered():
     assert rec.notes[0]["query"] == world.refused
     assert rec.query is not None and rec.query != world.refused
     assert rec.query in [list(c.x) for c in learner.results[0].candidates]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--strategy", "bogus"], "unknown strategy 'bogus'"),
+    (["--strategy", ","], "--strategy needs at least one name"),
+    (["--batch", "0"], "--batch must be >= 1"),
+    (["--stop-at", "1.5"], "--stop-at must be in (0, 1]"),
+    (["--prune-dof", "-1"], "--prune-dof must be >= 0"),
+])
+def test_bad_strategy_options_are_named(tmp_path, capsys, args, message):
+    assert run_queries.main(args + ["--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # nothing written
