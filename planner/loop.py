@@ -23,7 +23,7 @@ __all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES", "STRATEGY_ALIA
 STRATEGY_ALIASES = {"active": "paper"}
 #: How the stabilising tracker's covariance is set: the LQR's own (``fixed``) or
 #: fitted to the demonstrations' residuals every refit (``calibrated``, :class:`models.poe.CalibratedTracker`).
-STABILIZERS = ("calibrated", "fixed")
+STABILIZERS = ("auto", "calibrated", "fixed")
 
 
 class World(Protocol):
@@ -87,6 +87,8 @@ class RoundRecord:
         would_stop: the stopping rule, ``predicted_success >= stop_at``.
         strategy_info: what the strategy measured (e.g. its fallback).
         notes: queries the teacher could not serve, with the reason.
+        stabilizer: the tracker covariance of this round's executed policy
+            (``"calibrated"`` or ``"fixed"``; with ``stabilizer="auto"`` the one chosen).
     """
 
     iteration: int
@@ -104,6 +106,7 @@ class RoundRecord:
     would_stop: bool = False
     strategy_info: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    stabilizer: str = ""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -153,7 +156,7 @@ class ActiveLearner:
         n_draws: int | None = None,
         n_queries: int = 3,
         batch: int = 1,
-        stabilizer: str = "calibrated",
+        stabilizer: str = "auto",
         stop_at: float = 0.95,
         monitor_starts: int = 200,
         evaluate: Callable | None = None,
@@ -199,6 +202,7 @@ class ActiveLearner:
         self.demonstrations = [world.demonstrate(s) for s in world.initial_starts()]
         self._base_tracker = world.stabilizer()
         self.tracker = self._base_tracker
+        self.stabilizer_used = "fixed"
         self._fit()
         problem = world.query_problem(self.policy, **(problem_options or {}))
         opts = planner_kwargs(defaults)
@@ -216,10 +220,24 @@ class ActiveLearner:
                 np.concatenate([d.actions for d in self.demonstrations]))
 
     def _fit(self) -> None:
+        """Refit the BGMM and the executed policy's tracker.
+
+        ``stabilizer="auto"``: of the calibrated and the fixed tracker, the one
+        whose product of experts the planning model predicts to succeed from
+        more of the monitor's region-prior starts (ties: calibrated). The choice
+        sees neither the held-out starts nor the simulator; without a planning
+        model ``auto`` is ``calibrated``.
+        """
         states, actions = self._data()
         self.policy.fit(states, actions)
-        if self.stabilizer == "calibrated":
-            self.tracker = CalibratedTracker(self._base_tracker).fit(states, actions)
+        calibrated = CalibratedTracker(self._base_tracker).fit(states, actions)
+        choice = "calibrated" if self.stabilizer in ("auto", "calibrated") else "fixed"
+        if self.stabilizer == "auto" and self.model is not None:
+            rates = {name: float(np.mean(self.model.simulate(ProductOfExperts(self.policy, tracker), self.monitor).success))
+                     for name, tracker in (("calibrated", calibrated), ("fixed", self._base_tracker))}
+            choice = "fixed" if rates["fixed"] > rates["calibrated"] else "calibrated"
+        self.stabilizer_used = choice
+        self.tracker = calibrated if choice == "calibrated" else self._base_tracker
 
     @property
     def poe(self) -> ProductOfExperts:
@@ -310,6 +328,7 @@ class ActiveLearner:
             would_stop=stop,
             strategy_info=dict(sres.info),
             notes=notes,
+            stabilizer=self.stabilizer_used,
         )
         return rec
 
