@@ -1,4 +1,4 @@
-"""``β log p_sim(x)``: a Gaussian standing in for the uniform region of interest."""
+"""``β log p_sim(x)``: Gaussians standing in for the uniform region of interest (one box, or a union)."""
 
 from __future__ import annotations
 
@@ -13,11 +13,23 @@ __all__ = ["RegionPrior"]
 
 
 class RegionPrior(Term):
-    """``β log N(x | (a+b)/2, diag((b-a)²/12))`` for the box ``[a, b]`` (math.md §6).
+    r"""``β log p_sim(x)`` for a region of interest made of boxes ``[a_b, b_b]`` (math.md §6).
 
-    The Gaussian has the mean and variance of the uniform distribution on the
-    box, so it is finite and differentiable everywhere (the uniform's log is
-    ``-∞`` outside and has no gradient at the border).
+    Each box is replaced by the Gaussian with the mean and variance of the
+    uniform distribution on it, and the boxes are mixed by volume:
+
+    .. math::
+        p_\mathrm{sim}(x) = \sum_b w_b\, \mathcal N\big(x \mid \tfrac{a_b+b_b}{2},
+            \operatorname{diag}\tfrac{(b_b-a_b)^2}{12}\big), \qquad
+        w_b \propto \prod_d (b_{b,d} - a_{b,d}),
+
+    so it is finite and differentiable everywhere (the uniform's log is
+    ``-∞`` outside and has no gradient at the border). With one box this is
+    ``β log N(x | (a+b)/2, diag((b-a)²/12))``.
+
+    Args:
+        low, high: ``(D,)`` for one box, or ``(B, D)`` for a union of ``B`` boxes.
+        beta: the weight ``β ≥ 0``.
     """
 
     name = "region_prior"
@@ -25,17 +37,45 @@ class RegionPrior(Term):
     def __init__(self, low, high, beta: float = 1.0):
         low = np.asarray(low, dtype=float)
         high = np.asarray(high, dtype=float)
-        if low.shape != high.shape or low.ndim != 1:
-            raise InvalidInputError(f"low and high must be 1-D of the same length, got {low.shape} and {high.shape}")
+        if low.shape != high.shape or low.ndim not in (1, 2) or low.size == 0:
+            raise InvalidInputError(
+                f"low and high must both be (D,) or (B, D) of the same shape, got {low.shape} and {high.shape}")
         if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(high > low)):
             raise InvalidInputError("the region needs finite bounds with high > low in every coordinate")
         if not np.isfinite(beta) or beta < 0:
             raise InvalidInputError(f"beta must be a non-negative number, got {beta}")
-        self.mean = 0.5 * (low + high)
-        self.var = (high - low) ** 2 / 12.0
+        low, high = np.atleast_2d(low), np.atleast_2d(high)
+        self.means = 0.5 * (low + high)
+        self.vars = (high - low) ** 2 / 12.0
+        log_volume = np.sum(np.log(high - low), axis=1)
+        self.log_weights = log_volume - np.logaddexp.reduce(log_volume)
         self.beta = float(beta)
 
+    @property
+    def mean(self) -> np.ndarray:
+        """The first box's mean (the only one for a single box)."""
+        return self.means[0]
+
+    @property
+    def var(self) -> np.ndarray:
+        """The first box's variances (the only ones for a single box)."""
+        return self.vars[0]
+
+    def log_density(self, X) -> np.ndarray:
+        """``log p_sim`` at the rows of ``X (N, D)`` (numpy; the same formula)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        d = X[:, None, :] - self.means[None]
+        logn = (-0.5 * np.sum(d * d / self.vars[None], axis=2)
+                - 0.5 * np.sum(np.log(2 * np.pi * self.vars), axis=1)[None] + self.log_weights[None])
+        return np.logaddexp.reduce(logn, axis=1)
+
     def expression(self, x, p):
-        d = x - ca.DM(self.mean)
-        logn = -0.5 * ca.sum1(d * d / ca.DM(self.var)) - 0.5 * float(np.sum(np.log(2 * np.pi * self.var)))
-        return self.beta * logn
+        parts = []
+        for m, v, lw in zip(self.means, self.vars, self.log_weights):
+            d = x - ca.DM(m)
+            parts.append(-0.5 * ca.sum1(d * d / ca.DM(v)) - 0.5 * float(np.sum(np.log(2 * np.pi * v))) + float(lw))
+        if len(parts) == 1:
+            return self.beta * parts[0]
+        stacked = ca.vertcat(*parts)
+        top = ca.mmax(stacked)
+        return self.beta * (top + ca.log(ca.sum1(ca.exp(stacked - top))))

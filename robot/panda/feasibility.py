@@ -14,7 +14,7 @@ from .model import load_panda
 if TYPE_CHECKING:
     from robot.tasks.panda import PandaTask
 
-__all__ = ["infeasibility", "validate_task"]
+__all__ = ["feasibility_margin", "infeasibility", "validate_task"]
 
 
 def infeasibility(task: PandaTask, q: np.ndarray, world: CollisionWorld | None = None) -> str | None:
@@ -48,6 +48,22 @@ def infeasibility(task: PandaTask, q: np.ndarray, world: CollisionWorld | None =
     return None
 
 
+def feasibility_margin(task: PandaTask, world: CollisionWorld, q: np.ndarray) -> float:
+    """``min(q − low, high − q, d_min(q) − m, θ_tol − θ(q))``: ``≥ 0`` iff ``q`` is an admissible start.
+
+    ``[low, high]`` is the query region (inside the joint limits), ``d_min``
+    the smallest FCL signed distance of all collision pairs, ``m`` the
+    collision margin and ``θ`` the cup's tilt (units: rad and m mixed; only
+    the sign is meaningful).
+    """
+    from .kinematics import tilt
+
+    limits = float(min(np.min(q - task.low), np.min(task.high - q)))
+    th = float(tilt(task.cup_pose(q)[1]))
+    clearance = world.min_distance(q) - task.tolerances.collision_margin
+    return min(limits, clearance, task.tolerances.tilt - th)
+
+
 def validate_task(task: PandaTask) -> None:
     """The load-time check of :class:`robot.registry.TaskKind`: every start and the goal configuration admissible.
 
@@ -65,3 +81,13 @@ def validate_task(task: PandaTask) -> None:
         reason = infeasibility(task, q, world)
         if reason is not None:
             raise TaskError(f"{task.source}: target.configuration: {reason}")
+    if task.region_of_interest is not None:
+        from models.errors import InfeasibleError
+
+        from .starts import RegionStartSampler
+
+        try:
+            RegionStartSampler(task, lambda q: feasibility_margin(task, world, q)).sample(
+                np.random.default_rng(0), max_draws=200)
+        except InfeasibleError as exc:
+            raise TaskError(f"{task.source}: region_of_interest: {exc}") from None

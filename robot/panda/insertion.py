@@ -72,7 +72,7 @@ def goal_configuration(task: PandaTask) -> np.ndarray:
     (:func:`robot.panda.kinematics.solve_cup_ik`) with heading
     ``task.target.yaw``: first without collisions from the initial start
     whose cup is nearest the target, then from that solution with clearance
-    ``≥ collision_margin + 1 cm``.
+    ``≥ task.teacher_clearance`` (default ``collision_margin + 1 cm``).
 
     Raises:
         SolverError: no IK solution was found.
@@ -87,7 +87,8 @@ def goal_configuration(task: PandaTask) -> np.ndarray:
     distances = NumericCallback("goal_distances", 7, world.n_pairs, fun_and_jac=world.distances_and_jacobian)
     res = solve_cup_ik(
         fk, task.target.position, free.q, panda.lower, panda.upper, yaw=task.target.yaw,
-        constraint=distances, constraint_lower=task.tolerances.collision_margin + 0.01,
+        constraint=distances,
+        constraint_lower=task.tolerances.collision_margin + 0.01 if task.teacher_clearance is None else task.teacher_clearance,
     )
     if not res.success:
         raise SolverError(
@@ -100,9 +101,14 @@ def goal_configuration(task: PandaTask) -> np.ndarray:
 
 
 def teacher_optimiser(task: PandaTask, panda: PandaModel, world: CollisionWorld) -> KnotOptimiser:
-    """The teacher's knot optimiser: knots within a third of the tilt tolerance, the path within half."""
+    """The teacher's knot optimiser: knots within a third of the tilt tolerance, the path within half.
+
+    Knots and probes keep ``task.teacher_clearance`` (default: the collision margin + 1 cm).
+    """
     tol = task.tolerances.tilt
-    return KnotOptimiser(task, panda, world, plan_tilt=tol / 3, path_tilt=tol / 2)
+    clearance = task.teacher_clearance
+    buffer = 0.01 if clearance is None else clearance - task.tolerances.collision_margin
+    return KnotOptimiser(task, panda, world, plan_tilt=tol / 3, path_tilt=tol / 2, buffer=buffer)
 
 
 @functools.lru_cache(maxsize=16)

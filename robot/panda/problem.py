@@ -9,6 +9,7 @@ from planner.constraints.numeric import NumericConstraint
 from planner.problems import Problem
 from planner.terms.information_density import InformationDensity
 from planner.terms.joint_limits import JointLimits
+from planner.terms.mapped import MappedTerm
 from planner.terms.region_prior import RegionPrior
 from planner.terms.upright import UprightPrior
 
@@ -30,7 +31,14 @@ DEFAULTS = {"n_components": 20, "q_components": 10, "n_draws": 8, "qfit_max_iter
 
 def panda_problem(task, policy, beta: float = 1.0, limit_sigma: float = 0.05, upright_sigma: float | None = None,
                   *, world) -> Problem:
-    """``H2(p_ep(q̇|q)) + f_limits(q) + log p_upright(q) [+ β log p_sim(q)]`` (paper §V.B).
+    """``H2(p_ep(u|x)) + f_limits(q) + log p_upright(q) [+ β log p_sim]`` (paper §V.B).
+
+    The query variable is the joint configuration ``q`` in both policy spaces.
+    In joint space ``x = q``; in task space (``task.policy_space == "task"``)
+    the information density is evaluated at the cup pose ``x = φ(q)``
+    (:class:`planner.terms.MappedTerm` on the symbolic FK). ``p_sim`` is the
+    region of interest's Gaussian mixture at ``φ(q)`` when the task declares one
+    (:class:`planner.terms.RegionPrior`), else a Gaussian on the joint ranges.
 
     Constraints of the NLP: every (body, obstacle) and self-collision pair
     of the FCL world at least ``task.tolerances.collision_margin`` apart (a
@@ -41,9 +49,9 @@ def panda_problem(task, policy, beta: float = 1.0, limit_sigma: float = 0.05, up
 
     Args:
         task: a ``PandaTask``; policy: the fitted ``BGMMPolicy`` (Dx = Du = 7).
-        beta: weight of the Gaussian region prior ``p_sim`` on the joint ranges
-            (0: off). It keeps the queries away from the joint extremes, where
-            the unbounded growth of the epistemic entropy would push them.
+        beta: weight of the region prior ``p_sim`` (0: off). It keeps the
+            queries where the policy must work, away from the joint extremes
+            where the unbounded growth of the epistemic entropy would push them.
         limit_sigma: width of the log-CDF joint-limit barriers (rad).
         upright_sigma: tilt scale of the upright prior (default: half the tolerance).
         world: the :class:`robot.panda.world.PandaWorld` whose FCL world and exact
@@ -58,12 +66,19 @@ def panda_problem(task, policy, beta: float = 1.0, limit_sigma: float = 0.05, up
     tol = task.tolerances
     sigma = upright_sigma if upright_sigma is not None else 0.5 * tol.tilt
     low, high = np.asarray(task.low, dtype=float), np.asarray(task.high, dtype=float)
+    features = world.features.function
+    density = InformationDensity(policy, part="epistemic")
+    if task.policy_space == "task":
+        density = MappedTerm(density, features, name="information_density")
     terms = [
-        InformationDensity(policy, part="epistemic"),
+        density,
         JointLimits(panda.lower, panda.upper, sigma=limit_sigma),
         UprightPrior(versine, sigma=sigma),
     ]
-    if beta > 0:
+    region = task.region_of_interest
+    if beta > 0 and region is not None:
+        terms.append(MappedTerm(RegionPrior(region.low, region.high, beta=beta), features, name="region_prior"))
+    elif beta > 0:
         terms.append(RegionPrior(low, high, beta=beta))
     constraints = [
         # zero_curvature: the distances' second derivatives are neglected, so IPOPT keeps

@@ -18,10 +18,13 @@ from models.poe import LinearTracker
 from planner.problems import Problem
 from robot.demonstration import Demonstration, Rollout
 
-from .kinematics import solve_cup_ik, symbolic_fk, tilt
+from .feasibility import feasibility_margin
+from .kinematics import solve_cup_ik, symbolic_fk
 from .model import HAND_FRAME, load_panda
 from .problem import DEFAULTS, panda_problem
 from .rollout import rollout, scene_for, success_rate, world_for
+from .starts import RegionStartSampler
+from .task_space import CupFeatures, TaskSpacePolicy, to_task_space
 from .teacher import PandaTeacher, goal_configuration
 
 if TYPE_CHECKING:
@@ -29,12 +32,12 @@ if TYPE_CHECKING:
 
 __all__ = ["HELD_OUT_SEED", "N_HELD_OUT", "PandaWorld", "held_out_cache_path", "render_queries"]
 
-#: Number of held-out evaluation starts.
+#: Number of held-out evaluation starts of a task that does not set ``[held_out] n``.
 N_HELD_OUT = 30
-#: Seed of the held-out generator (fixed: every run evaluates on the same starts).
+#: Seed of the held-out generator of a task that does not set ``[held_out] seed``.
 HELD_OUT_SEED = 20240611
 #: Bump when the generator changes, so that stale disk caches are not reused.
-_HELD_OUT_VERSION = 1
+_HELD_OUT_VERSION = 2
 #: Uniform samples drawn per batch by :meth:`PandaWorld.random_start`, and the most batches tried.
 _BATCH = 4096
 _MAX_BATCHES = 1000
@@ -43,8 +46,7 @@ _HELD_OUT_MEMORY: dict[str, np.ndarray] = {}
 
 
 def _task_key(task: PandaTask) -> str:
-    blob = json.dumps({"task": task.to_dict(), "n": N_HELD_OUT, "seed": HELD_OUT_SEED,
-                       "version": _HELD_OUT_VERSION}, sort_keys=True)
+    blob = json.dumps({"task": task.to_dict(), "version": _HELD_OUT_VERSION}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -56,6 +58,12 @@ def held_out_cache_path(task: PandaTask) -> Path:
 
 class PandaWorld:
     """Everything the loop needs from the simulated Panda world (a :class:`planner.loop.World`).
+
+    With ``task.policy_space == "task"`` the loop learns ``p(v | φ)`` on the cup
+    pose (:mod:`robot.panda.task_space`): :meth:`demonstrate` returns the
+    demonstration in features, :meth:`stabilizer` tracks the target pose, and
+    :meth:`executable` wraps a learned policy in the IK layer for the rollouts.
+    Starts (random, held-out) and queries are joint configurations in both spaces.
 
     Args:
         task: the task.
@@ -75,6 +83,10 @@ class PandaWorld:
         self.teacher = PandaTeacher(task, panda=self.panda, collision=self.collision, seed=seed, noise=noise)
         self._fk = symbolic_fk(self.panda, HAND_FRAME, task.cup.placement)
         self._fk_batch = self._fk.map(_BATCH)
+        self.features = CupFeatures(self.panda, task.cup.placement)
+        self.policy_space = task.policy_space
+        self.sampler = (RegionStartSampler(task, self.feasibility_margin, self.features)
+                        if task.region_of_interest is not None else None)
 
     @property
     def dim(self) -> int:
@@ -84,7 +96,21 @@ class PandaWorld:
         return np.asarray(self.task.starts)
 
     def demonstrate(self, start) -> Demonstration:
-        return self.teacher.demonstrate(np.asarray(start, dtype=float))
+        """The teacher's demonstration from ``start``, in the task's policy space."""
+        demo = self.teacher.demonstrate(np.asarray(start, dtype=float))
+        return to_task_space(demo, self.features) if self.policy_space == "task" else demo
+
+    def goal_state(self) -> np.ndarray:
+        """The goal in the policy's state: the goal configuration, or the target cup pose."""
+        if self.policy_space == "task":
+            return np.r_[self.task.target.position, self.task.target.yaw]
+        return np.asarray(goal_configuration(self.task), dtype=float)
+
+    def executable(self, policy):
+        """``policy`` as a joint-velocity command: itself (joint space) or through the IK layer (task space)."""
+        if self.policy_space == "task":
+            return TaskSpacePolicy(policy, self.features, goal_configuration(self.task))
+        return policy
 
     def query_problem(self, policy, **options) -> Problem:
         """The task's query problem for ``policy`` on this world's FCL world and exact check.
@@ -106,11 +132,7 @@ class PandaWorld:
         q = np.asarray(q, dtype=float)
         if q.shape != (7,) or not np.all(np.isfinite(q)):
             raise InvalidInputError(f"feasibility_margin: q must be 7 finite joint angles, got {q.tolist()}")
-        task = self.task
-        limits = float(min(np.min(q - task.low), np.min(task.high - q)))
-        th = float(tilt(task.cup_pose(q)[1]))
-        clearance = self.collision.min_distance(q) - task.tolerances.collision_margin
-        return min(limits, clearance, task.tolerances.tilt - th)
+        return feasibility_margin(self.task, self.collision, q)
 
     def _tilt_terms(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(√(R₁₃² + R₂₃²), R₃₃)`` of the cup frame for ``(n, 7)`` configurations."""
@@ -127,7 +149,12 @@ class PandaWorld:
         the joint box for a 0.15 rad tolerance) and every collision pair is at
         least the margin apart (FCL). The first accepted sample is returned,
         so the result is uniform on the feasible set.
+
+        With a declared ``region_of_interest`` the start is drawn from it
+        instead (:class:`robot.panda.starts.RegionStartSampler`).
         """
+        if self.sampler is not None:
+            return self.sampler.sample(rng)
         task = self.task
         margin = task.tolerances.collision_margin
         for _ in range(_MAX_BATCHES):
@@ -143,7 +170,7 @@ class PandaWorld:
     # ------------------------------------------------------------------ held-out starts
 
     def held_out_starts(self) -> np.ndarray:
-        """A fixed set of :data:`N_HELD_OUT` feasible starts from which the teacher succeeds.
+        """A fixed set of ``task.held_out_n`` feasible starts from which the teacher succeeds.
 
         Generated once (:meth:`generate_held_out`, ~25 s), then cached in
         memory and on disk (:func:`held_out_cache_path`, keyed by a hash of
@@ -169,7 +196,7 @@ class PandaWorld:
         except (OSError, ValueError) as exc:
             warnings.warn(f"ignoring unreadable held-out cache {path}: {exc}", stacklevel=3)
             return None
-        if starts.shape != (N_HELD_OUT, 7) or not all(self.feasibility_margin(q) >= 0 for q in starts):
+        if starts.shape != (self.task.held_out_n, 7) or not all(self.feasibility_margin(q) >= 0 for q in starts):
             warnings.warn(f"ignoring invalid held-out cache {path}", stacklevel=3)
             return None
         return starts
@@ -185,8 +212,12 @@ class PandaWorld:
         except OSError as exc:
             warnings.warn(f"could not cache the held-out starts in {path}: {exc}", stacklevel=3)
 
-    def generate_held_out(self, n: int = N_HELD_OUT, seed: int = HELD_OUT_SEED) -> np.ndarray:
-        """Deterministically generate ``n`` held-out starts.
+    def generate_held_out(self, n: int | None = None, seed: int | None = None) -> np.ndarray:
+        """Deterministically generate ``n`` held-out starts (default ``task.held_out_n``, ``task.held_out_seed``).
+
+        With a declared ``region_of_interest``: draws of the region's sampler
+        (:class:`robot.panda.starts.RegionStartSampler`, generator seeded with
+        ``seed``) from which the teacher demonstrates successfully. Otherwise:
 
         Candidate cup positions are drawn in front of the box's open side
         faces (a side at random; 6–30 cm beyond its face plane; along the
@@ -203,7 +234,11 @@ class PandaWorld:
             SolverError: fewer than ``n`` starts in ``100 n`` candidates.
         """
         task, box = self.task, self.task.box
+        n = task.held_out_n if n is None else int(n)
+        seed = task.held_out_seed if seed is None else int(seed)
         rng = np.random.default_rng(seed)
+        if self.sampler is not None:
+            return np.array([self.sampler.sample(rng, accept=self._teacher_succeeds) for _ in range(n)])
         initial = self.initial_starts()
         initial_cups = np.array([task.cup_pose(q)[0] for q in initial])
         sides = [s for s in box.open_sides if s[1] in "xy"]
@@ -237,20 +272,28 @@ class PandaWorld:
             raise SolverError(f"held-out generation found only {len(out)} of {n} starts in {tried} candidates")
         return np.array(out)
 
+    def _teacher_succeeds(self, q: np.ndarray) -> bool:
+        try:
+            self.teacher.demonstrate(q)
+        except ActiveBGMMError:
+            return False
+        return True
+
     # ------------------------------------------------------------------ policies
 
     def stabilizer(self) -> LinearTracker:
-        """The LQR tracker toward the goal configuration (``q_{t+1} = q_t + dt u``)."""
-        return LinearTracker(goal_configuration(self.task), self.task.dt)
+        """The LQR tracker toward :meth:`goal_state` (``x_{t+1} = x_t + dt u``, in the policy's space)."""
+        return LinearTracker(self.goal_state(), self.task.dt)
 
     def success_rate(self, policy, starts=None) -> float:
         """Fraction of successful mean-action rollouts of ``policy`` from the held-out starts."""
         starts = self.held_out_starts() if starts is None else starts
-        return success_rate(self.task, policy, starts, mode="mean", world=self.collision)
+        return success_rate(self.task, self.executable(policy), starts, mode="mean", world=self.collision)
 
     def rollout(self, policy, start, **kw) -> Rollout:
+        """A MuJoCo rollout of ``policy`` (in the policy's space) from the joint configuration ``start``."""
         kw.setdefault("world", self.collision)
-        return rollout(self.task, policy, start, **kw)
+        return rollout(self.task, self.executable(policy), start, **kw)
 
 
 # ----------------------------------------------------------------------------- figures

@@ -39,6 +39,16 @@ the action the joint velocity ``u = q̇``. A task is read from a TOML table
     max_time = 10.0                 # seconds before a rollout is declared a timeout
     [demonstrations]
     starts = [[...7 joints...], ...]
+    [policy]                        # optional
+    space = "task"                  # "task": p(v | cup pose) through an IK layer; "joint": p(q̇ | q)
+    [teacher]                       # optional
+    clearance = 0.04                # distance the teacher keeps at its knots (m, >= collision_margin)
+    [held_out]                      # optional
+    n = 50                          # evaluation starts, drawn from the region of interest
+    seed = 1
+    [[region_of_interest]]          # optional; one table per box of cup poses
+    low  = [x, y, z, yaw]           # (robot.tasks.region_of_interest)
+    high = [x, y, z, yaw]
 
 Unknown keys are rejected. Every validation error is a :class:`TaskError`
 naming the source and the offending key, e.g.
@@ -56,8 +66,11 @@ import numpy as np
 import pinocchio as pin
 
 from robot.tasks.parsing import TableParser
+from robot.tasks.region_of_interest import RegionOfInterest, parse_region_of_interest
 
 __all__ = [
+    "CUP_POSE",
+    "POLICY_SPACES",
     "SIDES",
     "BoxObstacle",
     "CupSpec",
@@ -76,6 +89,10 @@ SIDES: dict[str, str] = {
     "+z": "box_top",
     "-z": "box_bottom",
 }
+#: Coordinates of the cup pose: the region of interest's and the task-space policy's state.
+CUP_POSE = ("cup_x", "cup_y", "cup_z", "cup_yaw")
+#: Representations of the learned policy (``[policy] space``).
+POLICY_SPACES = ("joint", "task")
 _SIDE_AXIS = {"+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0), "+z": (2, 1.0), "-z": (2, -1.0)}
 
 
@@ -290,6 +307,13 @@ class PandaTask:
         query_lower, query_upper: ``(7,)`` joint ranges of the query region.
         demonstration_starts: ``(n, 7)`` starts of the initial demonstrations.
         max_time: seconds before a rollout is declared a timeout.
+        policy_space: ``"joint"`` (``p(q̇ | q)``) or ``"task"`` (``p(v | φ(q))`` on the
+            cup pose :data:`CUP_POSE`, executed through :mod:`robot.panda.task_space`).
+        region_of_interest: cup poses where the policy must work (``None``: the
+            whole query region, sampled uniformly in joint space).
+        held_out_n, held_out_seed: number and seed of the held-out starts.
+        teacher_clearance: distance the teacher keeps at its knots (m; ``None``:
+            the collision margin + 1 cm).
         source: where the task was read from (for messages only).
     """
 
@@ -308,6 +332,11 @@ class PandaTask:
     query_upper: np.ndarray
     demonstration_starts: np.ndarray
     max_time: float = 10.0
+    policy_space: str = "joint"
+    region_of_interest: RegionOfInterest | None = None
+    held_out_n: int = 30
+    held_out_seed: int = 20240611
+    teacher_clearance: float | None = None
     source: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -377,6 +406,11 @@ class PandaTask:
             "query_region": {"lower": self.query_lower.tolist(), "upper": self.query_upper.tolist()},
             "rollout": {"max_time": self.max_time},
             "demonstrations": {"starts": self.demonstration_starts.tolist()},
+            "policy": {"space": self.policy_space},
+            "held_out": {"n": self.held_out_n, "seed": self.held_out_seed},
+            **({"teacher": {"clearance": self.teacher_clearance}} if self.teacher_clearance is not None else {}),
+            **({"region_of_interest": self.region_of_interest.to_list()}
+               if self.region_of_interest is not None else {}),
         }
 
     # ------------------------------------------------------------------ derived
@@ -455,7 +489,7 @@ class PandaTask:
 
 _TOP_KEYS = {
     "name", "kind", "dt", "box", "obstacles", "cup", "target", "tolerances",
-    "query_region", "rollout", "demonstrations",
+    "query_region", "rollout", "demonstrations", "policy", "teacher", "held_out", "region_of_interest",
 }
 
 
@@ -500,11 +534,30 @@ class _Parser(TableParser):
         rollout = self.table(data.get("rollout", {}), "rollout", {"max_time"}, set())
         max_time = self.number(rollout.get("max_time", 10.0), "rollout.max_time", positive=True)
         starts = self.starts(data["demonstrations"])
+        policy = self.table(data.get("policy", {}), "policy", {"space"}, set())
+        space = policy.get("space", "joint")
+        if space not in POLICY_SPACES:
+            raise self.fail(f"policy.space must be one of {', '.join(POLICY_SPACES)}, got {space!r}")
+        teacher = self.table(data.get("teacher", {}), "teacher", {"clearance"}, set())
+        clearance = None
+        if "clearance" in teacher:
+            clearance = self.number(teacher["clearance"], "teacher.clearance", positive=True)
+            if clearance < tolerances.collision_margin:
+                raise self.fail(f"teacher.clearance = {clearance} must be >= tolerances.collision_margin "
+                                f"= {tolerances.collision_margin}")
+        held = self.table(data.get("held_out", {}), "held_out", {"n", "seed"}, set())
+        region = None
+        if "region_of_interest" in data:
+            region = parse_region_of_interest(self, data["region_of_interest"], CUP_POSE)
 
         task = PandaTask(
             name=name, dt=dt, box=box, obstacles=obstacles, cup=cup, target=target,
             tolerances=tolerances, query_lower=lower, query_upper=upper,
-            demonstration_starts=starts, max_time=max_time, source=self.source,
+            demonstration_starts=starts, max_time=max_time, policy_space=space,
+            region_of_interest=region,
+            held_out_n=self.integer(held.get("n", 30), "held_out.n", minimum=1),
+            held_out_seed=self.integer(held.get("seed", 20240611), "held_out.seed", minimum=0),
+            teacher_clearance=clearance, source=self.source,
         )
         self.feasibility(task)
         return task

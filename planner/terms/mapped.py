@@ -1,0 +1,56 @@
+"""A term evaluated at a feature map of the query variable: ``t(φ(x))``."""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from models.errors import InvalidInputError
+
+from .base import Term
+
+__all__ = ["MappedTerm"]
+
+
+class MappedTerm(Term):
+    """``t(φ(x); p)``: the term ``t`` on the features ``φ(x)`` of the query variable.
+
+    The query variable stays ``x`` (e.g. the arm's joint configuration ``q``)
+    while ``t`` is defined on features (e.g. the information density of a
+    task-space policy on the cup pose ``φ(q)``, or a region prior on it). The
+    chain rule is CasADi's: gradients and Hessians of the mapped term are exact.
+
+    Args:
+        term: the term on features; its parameters are this term's.
+        feature_map: a ``casadi.Function`` ``x (Dx) -> φ (Dφ)`` with one input and one output.
+        name: the breakdown name (default ``"<term>@features"``).
+    """
+
+    def __init__(self, term: Term, feature_map: ca.Function, name: str | None = None):
+        if not isinstance(term, Term):
+            raise InvalidInputError(f"term must be a planner Term, got {type(term).__name__}")
+        if not isinstance(feature_map, ca.Function) or feature_map.n_in() != 1 or feature_map.n_out() != 1:
+            raise InvalidInputError("feature_map must be a casadi.Function with one input and one output")
+        if feature_map.size2_in(0) != 1 or feature_map.size2_out(0) != 1:
+            raise InvalidInputError("feature_map must map a column vector to a column vector")
+        self.term = term
+        self.feature_map = feature_map
+        self.n_inputs = int(feature_map.size1_in(0))
+        self.n_features = int(feature_map.size1_out(0))
+        self.name = name or f"{term.name}@features"
+        self._maps: dict[int, ca.Function] = {}
+
+    @property
+    def n_params(self) -> int:
+        return self.term.n_params
+
+    def parameters(self):
+        return self.term.parameters()
+
+    def expression(self, x, p):
+        return self.term.expression(self.feature_map(x), p)
+
+    def batch_expression(self, X, p):
+        n = int(X.shape[1])
+        if n not in self._maps:
+            self._maps[n] = self.feature_map.map(n)
+        return self.term.batch_expression(self._maps[n](X), p)

@@ -1,0 +1,85 @@
+"""Arm starts drawn from the task's region of interest (cup poses), by upright IK.
+
+One sampler serves the random strategy's starts and the held-out starts
+(each with its own generator), so both live where ``p_sim`` puts the queries.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from models.errors import InfeasibleError
+
+from .kinematics import solve_cup_ik, symbolic_fk
+from .model import HAND_FRAME, load_panda
+from .task_space import CupFeatures
+
+__all__ = ["RegionStartSampler"]
+
+#: IK tilt bound of a sampled start (rad): well inside any tilt tolerance.
+START_TILT = 0.02
+#: Smallest :meth:`PandaWorld.feasibility_margin` of a sampled start.
+START_MARGIN = 0.005
+#: Joint-limit margin of a sampled start (rad).
+LIMIT_MARGIN = 0.05
+
+
+class RegionStartSampler:
+    """Feasible starts whose cup pose ``φ(q)`` lies in ``task.region_of_interest``.
+
+    A draw: a cup pose ``(p, ψ)`` uniform on the region; an upright IK
+    (:func:`robot.panda.kinematics.solve_cup_ik`, tilt ≤ :data:`START_TILT`)
+    within the query region shrunk by :data:`LIMIT_MARGIN`, started from the
+    initial start whose cup is nearest ``p`` (plus 0.05 rad noise); kept when
+    the IK converged, the start's feasibility margin (limits, FCL clearance
+    beyond the collision margin, tilt) is at least :data:`START_MARGIN` and
+    ``φ(q)`` is in the region. Poses the arm cannot reach are redrawn, so the
+    starts are uniform on the *reachable* part of the region.
+
+    Args:
+        task: the task (declaring ``region_of_interest``).
+        feasibility: ``q -> margin`` (``≥ 0`` iff admissible), e.g.
+            :func:`robot.panda.feasibility.feasibility_margin` on the task's collision world.
+        features: the :class:`robot.panda.task_space.CupFeatures` (built when ``None``).
+    """
+
+    def __init__(self, task, feasibility, features=None):
+        if task.region_of_interest is None:
+            raise InfeasibleError(f"task {task.name!r} declares no region_of_interest")
+        panda = load_panda()
+        self.task = task
+        self.feasibility = feasibility
+        self.features = CupFeatures(panda, task.cup.placement) if features is None else features
+        self.fk = symbolic_fk(panda, HAND_FRAME, task.cup.placement)
+        self.region = task.region_of_interest
+        self.initial = np.asarray(task.starts)
+        self.initial_cups = self.features(self.initial)[:, :3]
+        self.lower = task.low + LIMIT_MARGIN
+        self.upper = task.high - LIMIT_MARGIN
+
+    def propose(self, rng: np.random.Generator) -> np.ndarray | None:
+        """One draw: a feasible start, or ``None`` when this pose is not reachable."""
+        pose = self.region.sample(1, rng)[0]
+        near = int(np.argmin(np.linalg.norm(self.initial_cups - pose[:3], axis=1)))
+        q0 = self.initial[near] + rng.normal(0.0, 0.05, self.initial.shape[1])
+        res = solve_cup_ik(self.fk, pose[:3], q0, self.lower, self.upper, yaw=float(pose[3]),
+                           max_tilt=START_TILT)
+        if not res.success or self.feasibility(res.q) < START_MARGIN:
+            return None
+        if not self.region.contains(self.features(res.q[None]), tol=1e-3)[0]:
+            return None
+        return res.q
+
+    def sample(self, rng: np.random.Generator, max_draws: int = 500, accept=None) -> np.ndarray:
+        """The first feasible draw (and, when given, ``accept(q)`` true).
+
+        Raises:
+            InfeasibleError: none in ``max_draws`` draws (the region holds no reachable, feasible start).
+        """
+        for _ in range(int(max_draws)):
+            q = self.propose(rng)
+            if q is not None and (accept is None or accept(q)):
+                return q
+        raise InfeasibleError(
+            f"task {self.task.name!r}: no feasible upright start with its cup pose in the region of "
+            f"interest in {max_draws} draws; is the region reachable and free of obstacles?")
