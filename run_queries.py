@@ -22,26 +22,23 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
-import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-__all__ = ["main", "make_world", "write_json_atomic"]
+__all__ = ["main", "cli", "make_world", "write_json_atomic"]
+
+#: Upper bounds of the flags whose value sets a run's time or memory.
+MAX_ITERATIONS = 10_000
+MAX_REPEATS = 1_000
+MAX_JOBS = 256
+INTERRUPTED = 130
 
 
 def write_json_atomic(path: Path, obj) -> None:
-    """Write JSON to ``path`` through a temporary file and ``os.replace`` (never half-written)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=1)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write JSON to ``path`` atomically (:func:`robot.session.atomic.write_json_atomic`)."""
+    from robot.session.atomic import write_json_atomic as write
+
+    write(path, obj)
 
 
 def make_world(task, seed: int):
@@ -79,6 +76,11 @@ def _parser() -> argparse.ArgumentParser:
                         "(default 0.5; 0 keeps every component: the paper's all-components predictive, math.md §1)")
     p.add_argument("--jobs", type=int, default=None,
                    help="cores for the q fit and the IPOPT starts (default: all available; results do not depend on it)")
+    p.add_argument("--demos", type=Path, nargs="+", default=None, metavar="PATH",
+                   help="recorded demonstrations (.npz / .csv files, or folders of them): fit on them and plan the "
+                        "next queries, no simulated teacher (the output folder is a session, see 'session --help')")
+    p.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                   help="continue the simulated run in DIR up to --iterations rounds (its other settings are kept)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of tables")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -148,90 +150,260 @@ def _print_queries(result: dict, file=None) -> None:
     print("timings [s]: " + ", ".join(f"{k} {v:.3f}" for k, v in t.items()), file=file)
 
 
-def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
-    from models.errors import ActiveBGMMError
-    from robot.tasks import load_task
+class _Fail(Exception):
+    """A clean command-line error: printed as ``run-queries: error: ...``, exit code 2."""
+
+
+def _error(msg: str) -> int:
+    print(f"run-queries: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def _settings(args) -> "SessionSettings":  # noqa: F821
+    """The model settings of the flags, range-checked (:class:`robot.session.SessionSettings`)."""
+    from robot.session import SessionSettings
+
+    return SessionSettings(seed=args.seed, n_components=args.n_components, q_components=args.q_components,
+                           batch=getattr(args, "batch", 1), stabilizer=args.stabilizer, stop_at=args.stop_at,
+                           beta=args.beta, prune_dof=args.prune_dof,
+                           n_queries=max(getattr(args, "n_queries", 1), 3), tolerance=getattr(args, "tolerance", 0.02))
+
+
+def _check_flags(args) -> None:
+    """Every numeric flag of the flat run, before anything is created (named as on the command line)."""
+    from models.errors import InvalidInputError
+    from robot.session.settings import check_int
+
+    checks = [("--iterations", args.iterations, 0, MAX_ITERATIONS), ("--repeats", args.repeats, 1, MAX_REPEATS),
+              ("--n-queries", args.n_queries, 1, 100), ("--batch", args.batch, 1, 100)]
+    if args.jobs is not None:
+        checks.append(("--jobs", args.jobs, 1, MAX_JOBS))
+    for flag, value, lo, hi in checks:
+        try:
+            check_int(flag, value, lo, hi)
+        except InvalidInputError:
+            raise _Fail(f"{flag} must be in [{lo}, {hi}], got {value}") from None
+    if not 0.0 < args.stop_at <= 1.0:
+        raise _Fail(f"--stop-at must be in (0, 1], got {args.stop_at}")
+    if not args.prune_dof >= 0:
+        raise _Fail(f"--prune-dof must be >= 0, got {args.prune_dof}")
+    try:
+        _settings(args)
+    except InvalidInputError as exc:
+        raise _Fail("--" + str(exc).replace("_", "-")) from None
+
+
+def _output_folder(out: Path | None, task_name: str) -> Path:
+    """Create the output folder exclusively (default ``runs/<task>-<timestamp>``, ``-2`` ... if taken)."""
+    from robot.session.atomic import make_exclusive_dir
 
     try:
-        if args.iterations < 0 or args.repeats < 1 or args.n_queries < 1:
-            raise ValueError("--iterations must be >= 0, --repeats and --n-queries >= 1")
-        if args.jobs is not None and args.jobs < 1:
-            raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
-        if not args.prune_dof >= 0:
-            raise ValueError(f"--prune-dof must be >= 0, got {args.prune_dof}")
-        if args.batch < 1:
-            raise ValueError(f"--batch must be >= 1, got {args.batch}")
-        if not 0.0 < args.stop_at <= 1.0:
-            raise ValueError(f"--stop-at must be in (0, 1], got {args.stop_at}")
+        if out is None:
+            return make_exclusive_dir(Path("runs") / f"{task_name}-{time.strftime('%Y%m%d-%H%M%S')}")
+        if out.exists() and not out.is_dir():
+            raise _Fail(f"--out {out} is a file, not a folder")
+        if out.is_dir():
+            if any(out.iterdir()):
+                raise _Fail(f"output folder {out} already holds results; choose another --out")
+            probe = out / ".write-test"
+            probe.touch()
+            probe.unlink()
+            return out
+        out.mkdir(parents=True)
+        return out
+    except FileExistsError:
+        raise _Fail(f"output folder {out} was just created by another run; choose another --out") from None
+    except OSError as exc:
+        raise _Fail(f"cannot create the output folder {out or 'runs/'}: {exc.strerror or exc}") from None
+
+
+def _announce(out: Path) -> None:
+    """Tell the supervising process (:func:`cli`) where the results go."""
+    fd = os.environ.get("RUN_QUERIES_REPORT_FD")
+    if fd:
+        try:
+            os.write(int(fd), (str(out) + "\n").encode())
+        except OSError:
+            pass
+
+
+def rounds_done(folder: Path) -> int:
+    """Rounds committed in a session folder, or in the sessions of a run folder (``sessions/*/``)."""
+    folder = Path(folder)
+    manifests = [folder / "manifest.json"] if (folder / "manifest.json").is_file() else \
+        sorted(folder.glob("sessions/*/manifest.json"))
+    n = 0
+    for m in manifests:
+        try:
+            n += len(json.loads(m.read_text(encoding="utf-8"))["rounds"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return n
+
+
+def _interrupted(out: Path | None) -> int:
+    where = out if out is not None else "(none written)"
+    n = rounds_done(out) if out is not None else 0
+    print(f"\ninterrupted after {n} rounds; results in {where}", file=sys.stderr)
+    return INTERRUPTED
+
+
+def main(argv=None) -> int:
+    """The command line (in this process): ``session ...`` subcommands, or the flat run."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "session":
+        from robot.session.cli import session_main
+
+        return session_main(argv[1:], announce=_announce, interrupted=_interrupted)
+    args = _parser().parse_args(argv)
+    state = {"out": None}
+    try:
+        return _run(args, state)
+    except KeyboardInterrupt:
+        return _interrupted(state["out"])
+
+
+def _run(args, state: dict) -> int:
+    from models.errors import ActiveBGMMError
+
+    try:
+        if args.resume is not None:
+            return _resume(args, state)
+        _check_flags(args)
+        from robot.tasks import load_task
+
         task = load_task(args.task)
         from robot.registry import resolve, task_kind
 
         strategies = _strategies(args.strategy, resolve(task_kind(task.kind).world))
-    except (ActiveBGMMError, ValueError) as exc:
-        print(f"run-queries: error: {exc}", file=sys.stderr)
-        return 2
+        if args.demos is not None:
+            if args.iterations or args.repeats > 1 or len(strategies) > 1:
+                raise _Fail("--demos plans the next queries of one strategy: no --iterations, --repeats or several "
+                            "strategies (continue with 'run_queries.py session next/add')")
+            from robot.session.demo_files import read_demonstrations
 
-    out = args.out or Path("runs") / f"{task.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    if out.exists() and any(out.iterdir()):
-        print(f"run-queries: error: output folder {out} already holds results; choose another --out", file=sys.stderr)
-        return 2
-    out.mkdir(parents=True, exist_ok=True)
-
-    from planner.loop import ActiveLearner
-
+            read_demonstrations(args.demos, task, 0.02)  # every file checked before a folder is made
+        out = _output_folder(args.out, task.name)
+    except (ActiveBGMMError, ValueError, _Fail) as exc:
+        return _error(str(exc))
+    state["out"] = out
+    _announce(out)
+    if args.demos is not None:
+        return _from_demos(args, task, strategies[0], out)
     summary = {
         "task": task.name,
         "kind": task.kind,
-        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k not in ("demos", "resume")},
         "runs": [],
     }
+    jobs = [(strategy, args.seed + r, None, []) for strategy in strategies for r in range(args.repeats)]
+    return _simulate(args, task, summary, jobs, out)
+
+
+def _from_demos(args, task, strategy: str, out: Path) -> int:
+    """``--demos``: the output folder becomes a session fitted on the files; print its next queries."""
+    from dataclasses import replace
+
+    from models.errors import ActiveBGMMError
+    from robot.session import Session
+    from robot.session.cli import print_next
+
+    try:
+        session = Session.create(out, args.task, demos=args.demos, settings=replace(_settings(args), strategy=strategy))
+        nxt = session.next_queries(args.n_queries, figure=not args.no_figures, jobs=args.jobs)
+    except ActiveBGMMError as exc:
+        return _error(f"{exc} (session so far in {out})")
+    if args.json:
+        json.dump(nxt.to_dict() | {"session": str(out)}, sys.stdout, indent=1)
+        print()
+    else:
+        print(f"task {task.name} ({task.kind}), session in {out} (continue with: run_queries.py session add {out} FILE)")
+        print_next(nxt, session)
+    return 0
+
+
+def _resume(args, state: dict) -> int:
+    """``--resume DIR``: continue every (strategy, seed) session of a simulated run up to ``--iterations``."""
+    from models.errors import ActiveBGMMError
+    from robot.session import Session
+
+    out = args.resume
+    try:
+        summary = json.loads((out / "queries.json").read_text(encoding="utf-8"))
+        saved = summary["args"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        return _error(f"--resume {out}: not a run folder of run_queries.py ({exc})")
+    for key in ("iterations", "until", "jobs", "json", "no_figures", "no_progress"):
+        saved[key] = getattr(args, key)
+    merged = argparse.Namespace(**(vars(_parser().parse_args([])) | saved))
+    try:
+        _check_flags(merged)
+        jobs = []
+        for run in summary["runs"]:
+            session = Session.load(out / "sessions" / f"{run['strategy']}-seed{run['seed']}")
+            learner, rounds = session.resume(jobs=merged.jobs)
+            jobs.append((run["strategy"], run["seed"], (session, learner), rounds))
+        task = jobs[0][2][0].task
+    except (ActiveBGMMError, ValueError, _Fail, IndexError) as exc:
+        return _error(f"--resume {out}: {exc}")
+    state["out"] = out
+    _announce(out)
+    summary["runs"] = []
+    return _simulate(merged, task, summary, jobs, out)
+
+
+def _simulate(args, task, summary: dict, jobs: list, out: Path) -> int:
+    """Run (or continue) each ``(strategy, seed)`` with the simulated teacher; every round is committed to
+    ``out/sessions/<strategy>-seed<seed>/`` (a session folder) and to ``history.json`` / ``queries.json``."""
+    from dataclasses import replace
+
+    from models.errors import ActiveBGMMError
+    from robot.session import Session
+
     history: list[dict] = []
     learners = {}
     status = 0
     try:
-        for strategy in strategies:
-            for r in range(args.repeats):
-                seed = args.seed + r
-                world = make_world(task, seed)
-                learner = ActiveLearner(
-                    world,
-                    strategy=strategy,
-                    seed=seed,
-                    n_components=args.n_components,
-                    q_components=args.q_components,
-                    n_queries=max(args.n_queries, 3),
-                    batch=args.batch,
-                    stabilizer=args.stabilizer,
-                    stop_at=args.stop_at,
-                    problem_options={"beta": args.beta},
-                    planner_options={"n_jobs": args.jobs},
-                    policy_options={"prune_dof": args.prune_dof},
-                )
-                learners[(strategy, seed)] = learner
-                run = {"strategy": strategy, "seed": seed, "history": [], "rounds": []}
-                summary["runs"].append(run)
+        for strategy, seed, resumed, old_rounds in jobs:
+            if resumed is None:
+                settings = replace(_settings(args), seed=seed, strategy=strategy)
+                learner = settings.learner(task, jobs=args.jobs)
+                session = Session.create(out / "sessions" / f"{strategy}-seed{seed}", args.task,
+                                         demonstrations=learner.demonstrations, settings=settings)
+            else:
+                session, learner = resumed
+            learners[(strategy, seed)] = learner
+            run = {"strategy": strategy, "seed": seed, "history": [], "rounds": list(old_rounds)}
+            for rec in learner.history:
+                row = rec.to_dict() | {"seed": seed}
+                run["history"].append(row)
+                history.append(row)
+            summary["runs"].append(run)
 
-                def on_round(rec, run=run, learner=learner):
-                    row = rec.to_dict() | {"seed": run["seed"]}
-                    run["history"].append(row)
-                    history.append(row)
-                    res = learner.results[-1].to_dict()
-                    res["queries"] = res["queries"][: args.n_queries]
-                    sres = learner.strategy_results[-1]
-                    res["strategy_queries"] = [{"x": x.tolist(), "score": float(v)} for x, v in
-                                               zip(sres.queries[: args.n_queries], sres.scores[: args.n_queries])]
-                    run["rounds"].append({"iteration": rec.iteration, "strategy": rec.strategy} | res)
-                    write_json_atomic(out / "history.json", history)
-                    write_json_atomic(out / "queries.json", summary)
+            def on_round(rec, run=run, learner=learner, session=session):
+                row = rec.to_dict() | {"seed": run["seed"]}
+                res = learner.results[-1].to_dict()
+                res["queries"] = res["queries"][: args.n_queries]
+                sres = learner.strategy_results[-1]
+                res["strategy_queries"] = [{"x": x.tolist(), "score": float(v)} for x, v in
+                                           zip(sres.queries[: args.n_queries], sres.scores[: args.n_queries])]
+                rnd = {"iteration": rec.iteration, "strategy": rec.strategy} | res
+                session.record_round(learner, rec, rnd)
+                run["history"].append(row)
+                history.append(row)
+                run["rounds"].append(rnd)
+                write_json_atomic(out / "history.json", history)
+                write_json_atomic(out / "queries.json", summary)
 
-                learner.run(args.iterations, on_round=on_round, progress=not args.no_progress and not args.json,
-                            until=args.until)
+            learner.run(args.iterations, on_round=on_round, progress=not args.no_progress and not args.json,
+                        until=args.until)
     except ActiveBGMMError as exc:
         print(f"run-queries: error: {exc} (results so far are in {out})", file=sys.stderr)
         status = 1
+    write_json_atomic(out / "history.json", history)
+    write_json_atomic(out / "queries.json", summary)
 
-    if not args.no_figures and learners:
+    if not args.no_figures and learners and status == 0:
         try:
             summary["figures"] = [str(p) for p in _figures(task, learners, summary, out)]
             write_json_atomic(out / "queries.json", summary)
@@ -243,11 +415,11 @@ def main(argv=None) -> int:
         print()
     else:
         print(f"task {task.name} ({task.kind}), output in {out}")
-        first = summary["runs"][0]["rounds"]
+        first = summary["runs"][0]["rounds"] if summary["runs"] else []
         if first:
-            print(f"\nqueries of round {len(first) - 1} ({strategies[0]}, seed {args.seed}):")
+            print(f"\nqueries of round {len(first) - 1} ({summary['runs'][0]['strategy']}, seed {summary['runs'][0]['seed']}):")
             _print_queries(first[-1])
-        if args.iterations > 0 or len(summary["runs"]) > 1:
+        if any(run["history"] for run in summary["runs"]) and (args.iterations > 0 or len(summary["runs"]) > 1):
             print()
             _print_round_table(summary["runs"])
     return status
@@ -267,5 +439,62 @@ def _figures(task, learners: dict, summary: dict, out: Path) -> list[Path]:
     return paths
 
 
+def cli(argv=None) -> int:
+    """The console entry point: :func:`main` in a child process that a Ctrl-C stops at once.
+
+    The work runs in a forked child with the default ``SIGINT`` action, so a Ctrl-C ends it
+    even inside a long CasADi build or IPOPT solve (C code that never returns to Python);
+    every file it writes is atomic, so the results stay loadable. This process waits, and on
+    Ctrl-C kills the child's process group and prints ``interrupted after N rounds; results
+    in DIR`` (exit code 130, no traceback). Without ``fork`` (Windows) :func:`main` runs here.
+    """
+    import signal
+
+    if not hasattr(os, "fork"):
+        return main(argv)
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the worker
+        os.close(read_fd)
+        os.setpgid(0, 0)
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        os.environ["RUN_QUERIES_REPORT_FD"] = str(write_fd)
+        code = 1
+        try:
+            code = main(argv)
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+    os.close(write_fd)
+    interrupted = False
+
+    def on_signal(signum, frame):
+        nonlocal interrupted
+        interrupted = True
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    while True:
+        try:
+            _, status = os.waitpid(pid, 0)
+            break
+        except ChildProcessError:
+            status = 0
+            break
+        except InterruptedError:  # pragma: no cover - PEP 475 retries waitpid
+            continue
+    with os.fdopen(read_fd, "rb") as fh:
+        lines = fh.read().decode(errors="replace").split()
+    out = Path(lines[-1]) if lines else None
+    if interrupted or (os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGINT):
+        return _interrupted(out)
+    return os.waitstatus_to_exitcode(status) if os.WIFEXITED(status) else 128 + os.WTERMSIG(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli())

@@ -6,9 +6,11 @@ from .entropy import renyi2, renyi2_pairwise
 from .errors import (
     ActiveBGMMError,
     DemonstrationError,
+    DemonstrationFileError,
     InfeasibleError,
     InvalidInputError,
     NotFittedError,
+    SessionError,
     SolverError,
     TaskError,
 )
@@ -37,4 +39,6 @@ __all__ = [
     "InfeasibleError",
     "SolverError",
     "DemonstrationError",
+    "DemonstrationFileError",
+    "SessionError",
 ]

@@ -15,6 +15,8 @@ __all__ = [
     "InfeasibleError",
     "SolverError",
     "DemonstrationError",
+    "DemonstrationFileError",
+    "SessionError",
 ]
 
 
@@ -44,3 +46,11 @@ class SolverError(ActiveBGMMError, RuntimeError):
 
 class DemonstrationError(ActiveBGMMError, RuntimeError):
     """The simulated teacher could not produce an acceptable demonstration."""
+
+
+class DemonstrationFileError(InvalidInputError):
+    """A recorded demonstration file is unreadable or does not fit the task (the message names the file and row)."""
+
+
+class SessionError(ActiveBGMMError, ValueError):
+    """A session folder is missing, incomplete, from another version, or asked for something it cannot do."""

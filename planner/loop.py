@@ -139,6 +139,8 @@ class ActiveLearner:
             the world's defaults (:func:`planner.problems.planner_kwargs`).
         policy_options: passed to :class:`models.bgmm.BGMMPolicy` (e.g. ``prune_dof=0``
             for the paper's all-components predictive).
+        demonstrations: the initial demonstrations (e.g. recorded ones read from
+            files); default: the world's teacher demonstrates from ``world.initial_starts()``.
     """
 
     def __init__(
@@ -161,6 +163,7 @@ class ActiveLearner:
         problem_options: dict | None = None,
         planner_options: dict | None = None,
         policy_options: dict | None = None,
+        demonstrations: list | None = None,
     ):
         if strategy is None:
             strategy = default_strategy(world)
@@ -174,9 +177,12 @@ class ActiveLearner:
         if not (isinstance(stop_at, (int, float)) and 0.0 < stop_at <= 1.0):
             raise InvalidInputError(f"stop_at must be in (0, 1], got {stop_at!r}")
         defaults = world.defaults
-        n_components = n_components or defaults["n_components"]
-        q_components = q_components or defaults["q_components"]
-        n_draws = n_draws or defaults["n_draws"]
+        n_components = defaults["n_components"] if n_components is None else n_components
+        q_components = defaults["q_components"] if q_components is None else q_components
+        n_draws = defaults["n_draws"] if n_draws is None else n_draws
+        for key, value in (("n_components", n_components), ("q_components", q_components), ("n_draws", n_draws)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise InvalidInputError(f"{key} must be an integer >= 1, got {value!r}")
         self.world = world
         self.model = world.planning_model() if callable(getattr(world, "planning_model", None)) else None
         if self.strategy.needs_model and self.model is None:
@@ -196,20 +202,39 @@ class ActiveLearner:
             mrng = np.random.default_rng([self.seed, 11])
             self.monitor = np.array([world.random_start(mrng) for _ in range(int(monitor_starts))])
         self.policy = BGMMPolicy(n_components, random_state=self.seed, **(policy_options or {}))
-        self.demonstrations = [world.demonstrate(s) for s in world.initial_starts()]
+        if demonstrations is None:
+            self.demonstrations = [world.demonstrate(s) for s in world.initial_starts()]
+        else:
+            self.demonstrations = list(demonstrations)
+            if not self.demonstrations:
+                raise InvalidInputError("demonstrations: need at least one demonstration")
         self._base_tracker = world.stabilizer()
         self.tracker = self._base_tracker
         self._fit()
-        problem = world.query_problem(self.policy, **(problem_options or {}))
-        opts = planner_kwargs(defaults)
-        opts.update({"n_components": q_components, "n_draws": n_draws, "seed": self.seed,
-                     "feasibility": problem.feasibility})
-        opts.update(planner_options or {})
-        self.planner = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high, **opts)
+        self._planner: QueryPlanner | None = None
+        self._planner_args = (problem_options or {}, {"n_components": q_components, "n_draws": n_draws},
+                              planner_options or {})
         self.results: list[QueryResult] = []
         self.strategy_results: list[StrategyResult] = []
         self.history: list[RoundRecord] = []
         self.demonstrated_from: list[np.ndarray] = []
+        #: the ``q`` the next plan starts from when no round of this object has planned yet
+        #: (a restored session's last ``q``), and the number of rounds planned before this object.
+        self.warm_q = None
+        self.rounds_before = 0
+
+    @property
+    def planner(self) -> QueryPlanner:
+        """The query planner of the world's query problem for :attr:`policy` (built on first use: the NLP build
+        is the slow part of a learner, and refitting or the monitor do not need it)."""
+        if self._planner is None:
+            problem_options, sizes, planner_options = self._planner_args
+            problem = self.world.query_problem(self.policy, **problem_options)
+            opts = planner_kwargs(self.world.defaults)
+            opts.update(sizes | {"seed": self.seed, "feasibility": problem.feasibility})
+            opts.update(planner_options)
+            self._planner = QueryPlanner(problem.terms, problem.constraints, problem.low, problem.high, **opts)
+        return self._planner
 
     def _data(self) -> tuple[np.ndarray, np.ndarray]:
         return (np.concatenate([d.states for d in self.demonstrations]),
@@ -235,10 +260,49 @@ class ActiveLearner:
         return float(np.mean(self.model.simulate(self.poe, self.monitor).success))
 
     def plan(self) -> QueryResult:
-        init = self.results[-1].q if self.results else None
-        res = self.planner.plan(n_queries=self.n_queries, init_q=init, round_index=len(self.results))
+        """Fit ``q`` (warm-started from the last round's) and run the multi-start; appended to :attr:`results`."""
+        init = self.results[-1].q if self.results else self.warm_q
+        res = self.planner.plan(n_queries=self.n_queries, init_q=init, round_index=self.rounds_before + len(self.results))
         self.results.append(res)
         return res
+
+    def state(self) -> dict:
+        """What a later process needs to continue this learner's sequence of rounds (JSON-serialisable).
+
+        ``rng``: the strategy's random state; ``q``: the last round's ``q`` (the warm
+        start); ``rounds``: rounds planned so far. :meth:`restore` is its inverse.
+        """
+        q = self.results[-1].q if self.results else self.warm_q
+        return {
+            "rng": self.rng.bit_generator.state,
+            "rounds": self.rounds_before + len(self.results),
+            "q": None if q is None else {"weights": q.weights.tolist(), "means": q.means.tolist(),
+                                         "covariances": q.covariances.tolist()},
+        }
+
+    def restore(self, state: dict) -> ActiveLearner:
+        """Continue from :meth:`state` (before any round of this object); returns self."""
+        from models.mixtures import GaussianMixture
+
+        if self.results:
+            raise InvalidInputError("restore: this learner has already planned a round")
+        self.rng.bit_generator.state = state["rng"]
+        self.rounds_before = int(state["rounds"])
+        q = state.get("q")
+        self.warm_q = None if q is None else GaussianMixture(q["weights"], q["means"], q["covariances"])
+        return self
+
+    def propose(self, k: int) -> tuple[QueryResult | None, StrategyResult]:
+        """Plan (when the strategy or the ``H2(q)`` monitor needs it) and ask the strategy for ``k`` ranked queries."""
+        res = self.plan() if (self.monitor_q or self.strategy.needs_result) else None
+        sres = self.strategy.query(self.context(res), k=k)
+        self.strategy_results.append(sres)
+        return res, sres
+
+    def add_demonstrations(self, demonstrations: list) -> None:
+        """Append demonstrations given from outside (a person's, read from files) and refit."""
+        self.demonstrations.extend(demonstrations)
+        self._fit()
 
     def context(self, result: QueryResult | None) -> QueryContext:
         """What the strategy sees this round (no held-out starts, no simulator, no teacher)."""
@@ -284,13 +348,11 @@ class ActiveLearner:
         t0 = time.perf_counter()
         n_fit = len(self.demonstrations)
         notes: list = []
-        res = self.plan() if (self.monitor_q or self.strategy.needs_result) else None
         rate = float(self.evaluate(self.poe))
         monitor = self.predicted_success()
         stop = monitor is not None and monitor >= self.stop_at
         demonstrate = demonstrate and not (until and stop)
-        sres = self.strategy.query(self.context(res), k=self.batch)
-        self.strategy_results.append(sres)
+        res, sres = self.propose(self.batch)
         served = self._demonstrate(sres.queries, notes, keep=demonstrate)
         x = served[0] if served else None
         rec = RoundRecord(
@@ -320,6 +382,8 @@ class ActiveLearner:
         Record ``k`` describes the model fitted on the initial demonstrations
         plus ``k`` rounds of queried ones, and the query it asks for next. With
         ``until=True`` the loop also ends at the first round whose stopping rule holds.
+        A learner that already holds records (a resumed run: :attr:`history` restored,
+        its demonstrations given) continues at record ``len(history)``.
         """
         if iterations < 0:
             raise InvalidInputError(f"iterations must be >= 0, got {iterations}")
@@ -329,7 +393,10 @@ class ActiveLearner:
 
             bar = tqdm(total=iterations + 1, desc=f"{self.strategy.name} seed {self.seed}", unit="round", leave=False)
         carried = 0.0
-        for it in range(iterations + 1):
+        first = len(self.history)
+        if bar is not None:
+            bar.update(min(first, iterations + 1))
+        for it in range(first, iterations + 1):
             rec = self.round(it, demonstrate=it < iterations, carried_seconds=carried, until=until)
             self.history.append(rec)
             if on_round is not None:

@@ -29,6 +29,7 @@ __all__ = [
     "defaults",
     "make_world",
     "planner_defaults",
+    "query_figure",
     "resolve",
     "task_figures",
     "task_kind",
@@ -50,20 +51,25 @@ class TaskKind:
             (``None``: nothing beyond the data to check).
         figures: ``figures(learners, out) -> list[Path]``, the kind's own figures
             of a run (``learners``: ``(strategy, seed) -> ActiveLearner``).
+        query_figure: ``query_figure(learner, queries, path) -> Path``, the picture a
+            teacher is shown with the next queries (a session's ``next``).
     """
 
     task: str
     world: str
     validate: str | None = None
     figures: str | None = None
+    query_figure: str | None = None
 
 
 #: ``kind`` -> its pieces.
 KINDS: dict[str, TaskKind] = {
     "point2d": TaskKind(task="robot.tasks.point2d:Point2DTask", world="robot.point2d.world:Point2DWorld",
-                        figures="robot.point2d.figures:run_figures"),
+                        validate="robot.point2d.teacher:validate_task",
+                        figures="robot.point2d.figures:run_figures", query_figure="robot.point2d.figures:query_figure"),
     "panda": TaskKind(task="robot.tasks.panda:PandaTask", world="robot.panda.world:PandaWorld",
-                      validate="robot.panda.feasibility:validate_task", figures="robot.panda.world:render_queries"),
+                      validate="robot.panda.feasibility:validate_task", figures="robot.panda.world:render_queries",
+                      query_figure="robot.panda.world:query_figure"),
 }
 
 
@@ -117,6 +123,12 @@ def task_figures(kind: str, learners: dict, out: Path) -> list[Path]:
     """The figures of a run that belong to its task kind (none when the kind has no ``figures``)."""
     entry = task_kind(kind)
     return [] if entry.figures is None else list(resolve(entry.figures)(learners, out))
+
+
+def query_figure(kind: str, learner: Any, queries: Any, path: Path) -> Path | None:
+    """The teacher's picture of the next ``queries`` (``None`` when the kind has no ``query_figure``)."""
+    entry = task_kind(kind)
+    return None if entry.query_figure is None else resolve(entry.query_figure)(learner, queries, path)
 
 
 class _Defaults(Mapping):

@@ -293,3 +293,10 @@ def render_queries(learners: dict, out: Path) -> list[Path]:
     if len(asked):
         paths.append(render_configurations(model, asked, out / "panda_queries.png"))
     return paths
+
+
+def query_figure(learner: Any, queries, path: Path) -> Path:
+    """The teacher's picture: a MuJoCo render of the requested arm configurations (``queries``: ``(k, 7)``)."""
+    from .scene import render_configurations
+
+    return render_configurations(scene_for(learner.world.task), np.asarray(queries, dtype=float).reshape(-1, 7), path)

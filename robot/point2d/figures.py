@@ -12,7 +12,7 @@ from models.entropy import renyi2
 from models.poe import ProductOfExperts
 from planner.figures import grid, pyplot, save_figure
 
-__all__ = ["rollout_figure", "run_figures", "target_map", "uncertainty_maps"]
+__all__ = ["query_figure", "rollout_figure", "run_figures", "target_map", "uncertainty_maps"]
 
 
 def _draw_task(ax, task, demos=(), queries=()) -> None:
@@ -47,6 +47,26 @@ def uncertainty_maps(policy, task, demos, path: str | Path, n: int = 120) -> Pat
         fig.colorbar(im, ax=ax, fraction=0.046)
         _draw_task(ax, task, demos)
         ax.set_title(f"{part} uncertainty  H2(p(u|x))")
+    return save_figure(fig, path)
+
+
+def query_figure(learner, queries, path: str | Path, n: int = 120) -> Path:
+    """The teacher's picture: the map with the demonstrations, the numbered next queries and the epistemic ``H2``.
+
+    Args:
+        learner: an :class:`~planner.loop.ActiveLearner` on a 2D world (its policy and demonstrations).
+        queries: ``(k, 2)`` the queries, in the order the teacher should serve them.
+    """
+    plt = pyplot()
+    task = learner.world.task
+    xx, yy, pts = grid(task.low, task.high, n)
+    h = renyi2(learner.policy.condition(pts).moment_matched("epistemic")).reshape(xx.shape)
+    fig, ax = plt.subplots(figsize=(5.4, 4.6))
+    im = ax.pcolormesh(xx, yy, h, shading="auto", cmap="viridis")
+    fig.colorbar(im, ax=ax, fraction=0.046, label="epistemic H2(p(u|x))")
+    _draw_task(ax, task, learner.demonstrations, queries=np.asarray(queries, dtype=float).reshape(-1, 2))
+    ax.set_title(f"next demonstration(s) from the numbered start(s); {len(learner.demonstrations)} demos so far",
+                 fontsize=8)
     return save_figure(fig, path)
 
 

@@ -319,7 +319,8 @@ class PointTeacher:
         tracker = PathTracker(path, speed, lookahead=speed * task.dt,
                               approach_radius=task.teacher.approach_radius)
         limit = scene.ctrl_limit
-        max_steps = math.ceil((3.0 * tracker.length / speed + 5.0) / task.dt)
+        max_steps = min(math.ceil((3.0 * tracker.length / speed + 5.0) / task.dt),
+                        math.ceil(task.teacher.max_time / task.dt))
 
         data = scene.make_data(x0)
         x = data.qpos.copy()
@@ -367,3 +368,28 @@ class PointTeacher:
                 "speed": speed,
             },
         )
+
+
+def validate_task(task: Point2DTask) -> None:
+    """Load-time checks that need the teacher's planner (the registry's ``validate`` hook).
+
+    From every start of ``[demonstrations]`` a path to the goal must exist keeping
+    ``teacher.margin``, and at ``teacher.speed`` it must take no longer than
+    ``teacher.max_time`` (``path length / speed``, a lower bound of the demonstration's duration).
+
+    Raises:
+        TaskError: naming the source and the start.
+    """
+    from models.errors import TaskError
+
+    planner = VisibilityPlanner(task, task.teacher.margin)
+    for i, start in enumerate(task.starts):
+        key = f"demonstrations.starts[{i}] = {start.tolist()}"
+        if not planner.has_path(start):
+            raise TaskError(f"{task.source}: {key}: no path to the goal keeps teacher.margin = {task.teacher.margin}")
+        path = planner.plan(start)
+        length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+        if length / task.teacher.speed > task.teacher.max_time:
+            raise TaskError(
+                f"{task.source}: {key}: the path to the goal ({length:.3g}) takes {length / task.teacher.speed:.3g} s "
+                f"at teacher.speed = {task.teacher.speed}, more than teacher.max_time = {task.teacher.max_time} s")

@@ -41,6 +41,8 @@ def _resolve(name_or_path: str | Path) -> tuple[Any, str]:
                 f"is missing; built-in tasks: {', '.join(builtin_task_names())}"
             )
     path = Path(name_or_path)
+    if path.is_dir():
+        raise TaskError(f"task {str(path)!r} is a directory, not a TOML file")
     if not path.is_file():
         raise TaskError(
             f"task file {str(path)!r} not found; built-in tasks: {', '.join(builtin_task_names())}"
@@ -67,6 +69,10 @@ def load_task(name_or_path: str | Path) -> Any:
         data = tomllib.loads(file.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise TaskError(f"{source}: invalid TOML: {e}") from e
+    except UnicodeDecodeError as e:
+        raise TaskError(f"{source}: not UTF-8 text (byte {e.start}: {e.reason})") from e
+    except OSError as e:
+        raise TaskError(f"{source}: cannot be read ({e.strerror or e})") from e
     return task_from_dict(data, source)
 
 

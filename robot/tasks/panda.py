@@ -487,7 +487,7 @@ class _Parser(TableParser):
         data = self.table(data, "", _TOP_KEYS, {"dt", "box", "cup", "target", "demonstrations"})
         if data.get("kind", PandaTask.kind) != PandaTask.kind:
             raise self.fail(f"kind must be {PandaTask.kind!r}, got {data['kind']!r}")
-        name = self.name(data.get("name", self.source), "name")
+        name = self.task_name(data)
         dt = self.number(data["dt"], "dt", positive=True)
         panda = load_panda()
 

@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import math
+import re
+from pathlib import PurePath
 from typing import Any
 
 from models.errors import TaskError
 
 __all__ = ["TableParser"]
+
+
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
 class TableParser:
@@ -46,9 +51,25 @@ class TableParser:
             raise self.fail(f"{key} must be >= 0, got {value!r}")
         return v
 
-    def integer(self, value: Any, key: str, *, minimum: int) -> int:
+    def task_name(self, data: dict) -> str:
+        """The task's ``name`` (default: the file's stem); it names output folders, so it must be a plain name.
+
+        Allowed: letters, digits, ``_``, ``-`` and ``.``, starting with a letter or digit, no ``..``,
+        at most 100 characters (no path separator can take a run outside ``runs/``).
+        """
+        name = data.get("name", PurePath(self.source.replace("\\", "/")).stem or "task")
+        if not isinstance(name, str) or not name:
+            raise self.fail(f"name must be a non-empty string, got {name!r}")
+        if len(name) > 100 or ".." in name or not _NAME.fullmatch(name):
+            raise self.fail(f"name {name!r} must be a plain name (letters, digits, '_', '-', '.'; "
+                            f"no path separator or '..'; at most 100 characters)")
+        return name
+
+    def integer(self, value: Any, key: str, *, minimum: int, maximum: int | None = None) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(f"{key} must be an integer, got {value!r}")
         if value < minimum:
             raise self.fail(f"{key} must be >= {minimum}, got {value!r}")
+        if maximum is not None and value > maximum:
+            raise self.fail(f"{key} must be <= {maximum}, got {value!r}")
         return int(value)

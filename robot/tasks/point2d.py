@@ -22,6 +22,7 @@ A task is read from a TOML table (see ``robot/tasks/reach2d.toml``)::
     speed = 0.5              # cruise speed of the teacher's velocity command
     noise = 0.0              # std of Gaussian noise added to the teacher's command
     approach_radius = 0.2    # the command slows down linearly inside this distance
+    max_time = 60.0          # seconds a demonstration may take (checked at load for every start)
     [rollout]
     max_time = 10.0          # seconds before a rollout is declared a timeout
     max_speed = 1.0          # per-axis actuator limit |u_i| <= max_speed
@@ -58,6 +59,9 @@ __all__ = [
 ]
 
 _Vec2 = tuple[float, float]
+
+#: Most control steps a demonstration or a rollout may take (``max_time / dt``).
+MAX_STEPS = 200_000
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -143,6 +147,7 @@ class TeacherConfig:
     speed: float = 0.5
     noise: float = 0.0
     approach_radius: float = 0.2
+    max_time: float = 60.0
 
 
 @dataclass(frozen=True)
@@ -387,20 +392,23 @@ class _Parser(TableParser):
                           {"kind", "dt", "region", "goal", "demonstrations"})
         if data["kind"] != Point2DTask.kind:
             raise self.fail(f"kind must be {Point2DTask.kind!r}, got {data['kind']!r}")
-        name = data.get("name", self.source)
-        if not isinstance(name, str) or not name:
-            raise self.fail(f"name must be a non-empty string, got {name!r}")
+        name = self.task_name(data)
         dt = self.number(data["dt"], "dt", positive=True)
 
         region = self.region(data["region"])
         teacher = self.teacher(data.get("teacher", {}))
         rollout = self.rollout(data.get("rollout", {}), dt)
+        for key, seconds in (("teacher.max_time", teacher.max_time), ("rollout.max_time", rollout.max_time)):
+            if seconds / dt > MAX_STEPS:
+                raise self.fail(f"{key} / dt = {seconds} / {dt} = {seconds / dt:.3g} steps, more than the limit "
+                                f"{MAX_STEPS} (a demonstration or rollout would take unbounded time)")
         query_margin = self.number(
             self.table(data.get("query", {}), "query", {"margin"}, set()).get("margin", teacher.margin),
             "query.margin", nonneg=True)
         held_out = self.held_out(data.get("held_out", {}))
 
         obstacles = self.obstacles(data.get("obstacles", []))
+        self.check_free_space(region, obstacles, query_margin)
         goal, tol = self.goal(data["goal"], region, obstacles, teacher.margin)
         starts = self.starts(data["demonstrations"], region, obstacles, teacher.margin)
 
@@ -420,7 +428,7 @@ class _Parser(TableParser):
         return Region(low, high)
 
     def teacher(self, data: Any) -> TeacherConfig:
-        t = self.table(data, "teacher", {"margin", "speed", "noise", "approach_radius"}, set())
+        t = self.table(data, "teacher", {"margin", "speed", "noise", "approach_radius", "max_time"}, set())
         d = TeacherConfig()
         return TeacherConfig(
             margin=self.number(t.get("margin", d.margin), "teacher.margin", nonneg=True),
@@ -428,6 +436,7 @@ class _Parser(TableParser):
             noise=self.number(t.get("noise", d.noise), "teacher.noise", nonneg=True),
             approach_radius=self.number(t.get("approach_radius", d.approach_radius),
                                         "teacher.approach_radius", positive=True),
+            max_time=self.number(t.get("max_time", d.max_time), "teacher.max_time", positive=True),
         )
 
     def rollout(self, data: Any, dt: float) -> RolloutConfig:
@@ -446,7 +455,7 @@ class _Parser(TableParser):
         t = self.table(data, "held_out", {"n", "seed", "min_goal_distance"}, set())
         d = HeldOutConfig()
         return HeldOutConfig(
-            n=self.integer(t.get("n", d.n), "held_out.n", minimum=1),
+            n=self.integer(t.get("n", d.n), "held_out.n", minimum=1, maximum=10_000),
             seed=self.integer(t.get("seed", d.seed), "held_out.seed", minimum=0),
             min_goal_distance=self.number(t.get("min_goal_distance", d.min_goal_distance),
                                           "held_out.min_goal_distance", nonneg=True),
@@ -477,6 +486,8 @@ class _Parser(TableParser):
         raw = t["starts"]
         if not isinstance(raw, list):
             raise self.fail(f"demonstrations.starts must be a list of [x, y], got {raw!r}")
+        if not raw:
+            raise self.fail("demonstrations.starts is empty; the first policy needs at least one start")
         out = []
         for i, s in enumerate(raw):
             key = f"demonstrations.starts[{i}]"
@@ -484,6 +495,15 @@ class _Parser(TableParser):
             self.check_point(p, key, region, obstacles, margin)
             out.append(p)
         return tuple(out)
+
+    def check_free_space(self, region: Region, obstacles: tuple[Rectangle, ...], margin: float) -> None:
+        """Some point of the region keeps ``query.margin`` from every obstacle (20,000 fixed uniform draws)."""
+        x = np.random.default_rng(0).uniform(region.low, region.high, size=(20_000, 2))
+        if obstacles:
+            d = box_signed_distance(x, np.array([o.center for o in obstacles]), np.array([o.half_size for o in obstacles]))
+            if not np.any(d.min(axis=1) >= margin):
+                raise self.fail(f"query.margin = {margin} leaves no free space in the region "
+                                f"(no point of 20000 uniform draws keeps it from every obstacle)")
 
     def check_point(self, p: _Vec2, key: str, region: Region,
                     obstacles: tuple[Rectangle, ...], margin: float) -> None:

@@ -1,0 +1,139 @@
+"""``run_queries.py session create|next|add|status|export``: the teaching workflow on the command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Callable
+
+__all__ = ["session_main", "session_parser", "print_next"]
+
+
+def _fmt(x) -> str:
+    return "[" + ", ".join(f"{v:+.4f}" for v in x) + "]"
+
+
+def session_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="run-queries session",
+                                description="Teaching sessions: your demonstrations in, the next query out.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{create,next,add,status,export}")
+
+    c = sub.add_parser("create", help="create a session from a task and recorded demonstrations")
+    c.add_argument("dir", type=Path, help="the new session folder")
+    c.add_argument("--task", required=True, help="built-in task name or TOML path (copied into the session)")
+    c.add_argument("--demos", type=Path, nargs="+", required=True, metavar="PATH",
+                   help=".npz / .csv demonstration files, or folders of them (read in name order)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--strategy", default=None, help="query strategy (default: the task kind's)")
+    c.add_argument("--n-components", type=int, default=None)
+    c.add_argument("--q-components", type=int, default=None)
+    c.add_argument("--beta", type=float, default=1.0)
+    c.add_argument("--prune-dof", type=float, default=0.5)
+    c.add_argument("--stabilizer", choices=("calibrated", "fixed"), default="calibrated")
+    c.add_argument("--stop-at", type=float, default=0.95)
+    c.add_argument("--tolerance", type=float, default=0.02,
+                   help="how far a recorded state may lie outside the region or inside an obstacle (default 0.02)")
+
+    n = sub.add_parser("next", help="plan the next k queries: print them, write JSON and a picture")
+    n.add_argument("dir", type=Path)
+    n.add_argument("-k", "--k", type=int, default=1, help="queries to return (default 1)")
+    n.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the queries to FILE")
+    n.add_argument("--no-figure", action="store_true", help="no picture")
+    n.add_argument("--jobs", type=int, default=None, help="cores of the planner (results do not depend on it)")
+
+    a = sub.add_parser("add", help="add recorded demonstrations (validated, appended, refitted)")
+    a.add_argument("dir", type=Path)
+    a.add_argument("files", type=Path, nargs="+", metavar="FILE")
+
+    s = sub.add_parser("status", help="rounds, demonstrations, the monitor and the stopping rule's verdict")
+    s.add_argument("dir", type=Path)
+    s.add_argument("--json", action="store_true", help="print the status as JSON")
+
+    e = sub.add_parser("export", help="write the policy parameters as JSON")
+    e.add_argument("dir", type=Path)
+    e.add_argument("--out", type=Path, default=None, help="file to write (default DIR/policy.json)")
+    return p
+
+
+def _verdict(pred, stop: bool, stop_at: float) -> str:
+    if pred is None:
+        return "monitor: - (the task has no planning model)"
+    return (f"monitor: predicted success {pred:.2f}; stopping rule (>= {stop_at:g}): "
+            f"{'stop, the policy is done' if stop else 'continue teaching'}")
+
+
+def print_next(nxt, session, file=None) -> None:
+    """Print a :class:`~robot.session.NextQueries` as the teacher reads it."""
+    file = file or sys.stdout
+    print(f"round {nxt.round} ({nxt.n_demos} demonstrations, strategy {nxt.strategy}): demonstrate next from", file=file)
+    for i, (q, v) in enumerate(zip(nxt.queries, nxt.scores)):
+        print(f"{i + 1:>3}  {_fmt(q)}   score {v:.4f}", file=file)
+    print(_verdict(nxt.predicted_success, nxt.would_stop, session.settings.stop_at), file=file)
+    print(f"written: {session.folder / nxt.file}" + (f", {session.folder / nxt.figure}" if nxt.figure else ""),
+          file=file)
+
+
+def session_main(argv: list[str], announce: Callable = lambda out: None,
+                 interrupted: Callable | None = None) -> int:
+    """Run one session subcommand; errors are printed (exit 2), never a traceback."""
+    from models.errors import ActiveBGMMError
+    from robot.session import Session, SessionSettings
+
+    args = session_parser().parse_args(argv)
+    announce(args.dir)
+    try:
+        if args.command == "create":
+            settings = SessionSettings(seed=args.seed, strategy=args.strategy, n_components=args.n_components,
+                                       q_components=args.q_components, beta=args.beta, prune_dof=args.prune_dof,
+                                       stabilizer=args.stabilizer, stop_at=args.stop_at, tolerance=args.tolerance)
+            s = Session.create(args.dir, args.task, demos=args.demos, settings=settings)
+            st = s.status()
+            print(f"session {s.folder}: task {st.task} ({st.kind}), {st.demonstrations} demonstrations, "
+                  f"strategy {st.strategy}, seed {st.seed}")
+            print(f"next: run_queries.py session next {s.folder}")
+        elif args.command == "next":
+            if args.jobs is not None and not 1 <= args.jobs <= 256:
+                raise ValueError(f"--jobs must be in [1, 256], got {args.jobs}")
+            s = Session.load(args.dir)
+            nxt = s.next_queries(args.k, figure=not args.no_figure, jobs=args.jobs)
+            if args.json is not None:
+                from robot.session.atomic import write_json_atomic
+
+                try:
+                    write_json_atomic(args.json, nxt.to_dict())
+                except OSError as exc:
+                    raise ValueError(f"--json {args.json}: cannot write ({exc.strerror or exc})") from None
+            print_next(nxt, s)
+        elif args.command == "add":
+            s = Session.load(args.dir)
+            r = s.add_files(args.files)
+            print(f"added {r.file} ({r.samples} samples from {r.source}); {r.n_demos} demonstrations")
+            print(f"refit: {r.n_components} components; " + _verdict(r.predicted_success, r.would_stop,
+                                                                      s.settings.stop_at))
+        elif args.command == "status":
+            st = Session.load(args.dir).status()
+            if args.json:
+                json.dump(st.to_dict(), sys.stdout, indent=1)
+                print()
+            else:
+                print(f"session {st.folder}: task {st.task} ({st.kind}), strategy {st.strategy}, seed {st.seed}")
+                print(f"rounds {st.rounds}, demonstrations {st.demonstrations}")
+                stale = "" if st.monitor_demos in (None, st.demonstrations) else \
+                    f" (measured on {st.monitor_demos} demonstrations)"
+                print(_verdict(st.predicted_success, st.would_stop, st.stop_at) + stale)
+                for i, q in enumerate(st.last_queries):
+                    print(f"last query {i + 1}: {_fmt(q)}")
+        else:
+            s = Session.load(args.dir)
+            path = s.export_policy(args.out)
+            print(f"policy of {s.n_demos} demonstrations written to {path}")
+    except KeyboardInterrupt:
+        if interrupted is None:
+            raise
+        return interrupted(args.dir)
+    except (ActiveBGMMError, ValueError, OSError) as exc:
+        print(f"run-queries session {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return 0

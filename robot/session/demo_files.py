@@ -1,0 +1,331 @@
+"""Recorded demonstrations from files: NPZ and CSV, validated against the task.
+
+One file holds one demonstration of ``T`` samples:
+
+* **NPZ** with ``states`` ``(T, Dx)`` and either ``actions`` ``(T, Du)``, or the
+  sample times ``t`` ``(T,)``, or a scalar period ``dt``;
+* **CSV** with a header row, columns ``x0 .. x{Dx-1}`` and ``u0 .. u{Du-1}``,
+  or ``t`` and ``x0 .. x{Dx-1}``.
+
+Without actions they are the forward finite differences of the states,
+
+.. math::
+    u_i = \\frac{x_{i+1} - x_i}{t_{i+1} - t_i} \\quad (i < T - 1), \\qquad u_{T-1} = u_{T-2},
+
+the discrete dynamics ``x_{t+1} = x_t + dt u_t`` the simulated teacher records.
+
+Every check raises a :class:`~models.errors.DemonstrationFileError` whose message
+starts with the file and names the row (``row i`` counts samples from 0; a CSV
+message also gives its line): non-finite values, a state or action dimension that
+does not match the task, fewer than 2 samples, times that do not increase, states
+outside the task's region or inside an obstacle by more than ``tolerance``, and the
+same demonstration twice.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from models.errors import DemonstrationFileError
+from robot.demonstration import Demonstration
+from robot.session.atomic import sha256_bytes
+
+__all__ = [
+    "DEMO_SUFFIXES",
+    "MAX_SAMPLES",
+    "RecordedDemonstration",
+    "DemonstrationReader",
+    "read_demonstrations",
+    "demonstration_files",
+    "demonstration_hash",
+    "npz_bytes",
+    "csv_bytes",
+]
+
+#: File suffixes read from a folder of demonstrations.
+DEMO_SUFFIXES = (".npz", ".csv")
+#: Largest number of samples of one demonstration (a bound on memory and fit time).
+MAX_SAMPLES = 200_000
+
+
+def demonstration_hash(states: np.ndarray, actions: np.ndarray) -> str:
+    """SHA-256 of a demonstration's numbers (float64, C order; shapes included): equal data, equal hash."""
+    s = np.ascontiguousarray(states, dtype=np.float64)
+    a = np.ascontiguousarray(actions, dtype=np.float64)
+    return sha256_bytes(repr((s.shape, a.shape)).encode() + s.tobytes() + a.tobytes())
+
+
+def npz_bytes(states: np.ndarray, actions: np.ndarray) -> bytes:
+    """The NPZ file (``states``, ``actions``) of a demonstration, as bytes."""
+    buf = io.BytesIO()
+    np.savez(buf, states=np.asarray(states, dtype=float), actions=np.asarray(actions, dtype=float))
+    return buf.getvalue()
+
+
+def csv_bytes(states: np.ndarray, actions: np.ndarray) -> bytes:
+    """The CSV file (header ``x0.., u0..``) of a demonstration; ``repr`` floats, so reading it back is exact."""
+    states, actions = np.asarray(states, dtype=float), np.asarray(actions, dtype=float)
+    header = [f"x{i}" for i in range(states.shape[1])] + [f"u{i}" for i in range(actions.shape[1])]
+    lines = [",".join(header)] + [",".join(repr(float(v)) for v in row) for row in np.hstack([states, actions])]
+    return ("\n".join(lines) + "\n").encode("utf-8")
+
+
+@dataclass(frozen=True)
+class RecordedDemonstration:
+    """A validated demonstration read from a file.
+
+    Attributes:
+        demonstration: the :class:`~robot.demonstration.Demonstration` (``info["source"]``: the file).
+        source: the file it was read from.
+        digest: :func:`demonstration_hash` of its numbers.
+        derived_actions: whether the actions are finite differences of the states.
+    """
+
+    demonstration: Demonstration
+    source: str
+    digest: str
+    derived_actions: bool
+
+
+class DemonstrationReader:
+    """Reads demonstration files and checks them against ``task``.
+
+    Args:
+        task: the task (``state_dim``, ``action_dim``, ``low``, ``high``, ``dt`` and,
+            where it has obstacles, ``clearance(x)``).
+        tolerance: how far a state may lie outside the region or inside an obstacle
+            (in state units; recorded data are noisy).
+    """
+
+    def __init__(self, task: Any, tolerance: float = 0.02):
+        if not (math.isfinite(tolerance) and tolerance >= 0):
+            raise DemonstrationFileError(f"tolerance must be finite and >= 0, got {tolerance!r}")
+        self.task = task
+        self.tolerance = float(tolerance)
+
+    # ------------------------------------------------------------------ files
+
+    def read(self, path: Path | str) -> RecordedDemonstration:
+        """Read and validate one file (``.npz`` or ``.csv``)."""
+        path = Path(path)
+        name = str(path)
+        if path.is_dir():
+            raise DemonstrationFileError(f"{name}: is a directory, expected a .npz or .csv file")
+        if not path.is_file():
+            raise DemonstrationFileError(f"{name}: no such file")
+        suffix = path.suffix.lower()
+        if suffix == ".npz":
+            states, actions, t, dt = self._npz(path, name)
+            line = None
+        elif suffix == ".csv":
+            states, actions, t, dt = self._csv(path, name)
+            line = 2  # the first data line
+        else:
+            raise DemonstrationFileError(f"{name}: unknown format {suffix or '(no suffix)'!r}; expected .npz or .csv")
+        return self.from_arrays(states, actions, source=name, t=t, dt=dt, first_line=line)
+
+    def _npz(self, path: Path, name: str):
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError) as exc:
+            raise DemonstrationFileError(f"{name}: not a readable NPZ file ({exc})") from exc
+        unknown = set(data) - {"states", "actions", "t", "dt"}
+        if unknown:
+            raise DemonstrationFileError(f"{name}: unknown arrays {sorted(unknown)} (allowed: states, actions, t, dt)")
+        if "states" not in data:
+            raise DemonstrationFileError(f"{name}: missing array 'states'")
+        if sum(k in data for k in ("actions", "t", "dt")) != 1:
+            raise DemonstrationFileError(f"{name}: needs exactly one of 'actions', 't' or 'dt' next to 'states'")
+        dt = None
+        if "dt" in data:
+            if data["dt"].size != 1:
+                raise DemonstrationFileError(f"{name}: 'dt' must be a scalar, got shape {data['dt'].shape}")
+            dt = self._float(data["dt"].reshape(()), name, "dt")
+        return data["states"], data.get("actions"), data.get("t"), dt
+
+    def _csv(self, path: Path, name: str):
+        try:
+            text = path.read_bytes().decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise DemonstrationFileError(f"{name}: not UTF-8 text ({exc})") from exc
+        except OSError as exc:
+            raise DemonstrationFileError(f"{name}: cannot be read ({exc})") from exc
+        rows = [r for r in csv.reader(io.StringIO(text)) if any(c.strip() for c in r)]
+        if not rows:
+            raise DemonstrationFileError(f"{name}: empty file (expected a header x0,..,u0,.. or t,x0,..)")
+        header = [c.strip() for c in rows[0]]
+        dx, du = self.task.state_dim, self.task.action_dim
+        xs, us = [f"x{i}" for i in range(dx)], [f"u{i}" for i in range(du)]
+        if header == xs + us:
+            n_t = 0
+        elif header == ["t"] + xs:
+            n_t = 1
+        else:
+            raise DemonstrationFileError(
+                f"{name}: line 1: header {','.join(header)!r} does not fit the task {self.task.name!r} "
+                f"(Dx = {dx}, Du = {du}); expected {','.join(xs + us)!r} or {','.join(['t'] + xs)!r}")
+        if len(rows) - 1 > MAX_SAMPLES:
+            raise DemonstrationFileError(f"{name}: {len(rows) - 1} samples, more than the limit {MAX_SAMPLES}")
+        values = np.empty((len(rows) - 1, len(header)))
+        for i, row in enumerate(rows[1:]):
+            if len(row) != len(header):
+                raise DemonstrationFileError(
+                    f"{name}: row {i} (line {i + 2}): {len(row)} values, the header has {len(header)}")
+            for j, cell in enumerate(row):
+                try:
+                    values[i, j] = float(cell)
+                except ValueError:
+                    raise DemonstrationFileError(
+                        f"{name}: row {i} (line {i + 2}), column {header[j]!r}: not a number: {cell!r}") from None
+        if n_t:
+            return values[:, 1:], None, values[:, 0], None
+        return values[:, :dx], values[:, dx:], None, None
+
+    @staticmethod
+    def _float(value: Any, name: str, key: str) -> float:
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise DemonstrationFileError(f"{name}: {key!r} must be a number, got {value!r}") from None
+        if not (math.isfinite(v) and v > 0):
+            raise DemonstrationFileError(f"{name}: {key!r} must be finite and > 0, got {v!r}")
+        return v
+
+    # ------------------------------------------------------------------ arrays
+
+    def from_arrays(self, states, actions=None, *, source: str = "<arrays>", t=None, dt: float | None = None,
+                    first_line: int | None = None) -> RecordedDemonstration:
+        """Validate ``states`` with ``actions`` (or times ``t`` / period ``dt``) against the task.
+
+        Raises:
+            DemonstrationFileError: any of the module's checks fails (naming ``source`` and the row).
+        """
+        task, name = self.task, source
+
+        def where(i: int) -> str:
+            return f"row {i}" + (f" (line {i + first_line})" if first_line is not None else "")
+
+        def as_matrix(a, key: str, dim: int) -> np.ndarray:
+            try:
+                arr = np.asarray(a, dtype=float)
+            except (TypeError, ValueError):
+                raise DemonstrationFileError(f"{name}: {key} must be numbers") from None
+            if arr.ndim == 1 and dim == 1:
+                arr = arr[:, None]
+            if arr.ndim != 2:
+                raise DemonstrationFileError(f"{name}: {key} must be a (T, {dim}) array, got shape {arr.shape}")
+            if arr.shape[1] != dim:
+                raise DemonstrationFileError(
+                    f"{name}: {key} have dimension {arr.shape[1]}, task {task.name!r} needs {dim}")
+            if len(arr) > MAX_SAMPLES:
+                raise DemonstrationFileError(f"{name}: {len(arr)} samples, more than the limit {MAX_SAMPLES}")
+            bad = np.flatnonzero(~np.all(np.isfinite(arr), axis=1))
+            if bad.size:
+                raise DemonstrationFileError(f"{name}: {where(int(bad[0]))}: non-finite {key[:-1]} {arr[bad[0]].tolist()}")
+            return arr
+
+        x = as_matrix(states, "states", task.state_dim)
+        if len(x) < 2:
+            raise DemonstrationFileError(f"{name}: {len(x)} sample(s); a demonstration needs at least 2")
+        derived = actions is None
+        if actions is not None:
+            u = as_matrix(actions, "actions", task.action_dim)
+            if len(u) != len(x):
+                raise DemonstrationFileError(f"{name}: {len(x)} states but {len(u)} actions")
+            period = float(task.dt)
+        else:
+            if task.action_dim != task.state_dim:
+                raise DemonstrationFileError(
+                    f"{name}: task {task.name!r} has actions of dimension {task.action_dim} != states' "
+                    f"{task.state_dim}; give the actions, finite differences only work for velocity actions")
+            if t is not None:
+                times = np.asarray(t, dtype=float).reshape(-1)
+                if times.shape != (len(x),):
+                    raise DemonstrationFileError(f"{name}: {times.size} times for {len(x)} states")
+                bad = np.flatnonzero(~np.isfinite(times))
+                if bad.size:
+                    raise DemonstrationFileError(f"{name}: {where(int(bad[0]))}: non-finite time {times[bad[0]]!r}")
+                step = np.diff(times)
+                bad = np.flatnonzero(step <= 0)
+                if bad.size:
+                    i = int(bad[0]) + 1
+                    raise DemonstrationFileError(
+                        f"{name}: {where(i)}: time {times[i]!r} does not increase (previous {times[i - 1]!r})")
+            else:
+                if dt is None:
+                    raise DemonstrationFileError(f"{name}: needs actions, times t or a period dt")
+                step = np.full(len(x) - 1, float(dt))
+            u = np.diff(x, axis=0) / step[:, None]
+            u = np.vstack([u, u[-1:]])
+            period = float(np.mean(step))
+        self._check_states(x, name, where)
+        demo = Demonstration(states=x, actions=u, start=x[0], dt=period,
+                             reached=bool(task.reached(x[-1])) if hasattr(task, "reached") else False,
+                             info={"source": name, "derived_actions": derived})
+        return RecordedDemonstration(demo, name, demonstration_hash(x, u), derived)
+
+    def _check_states(self, x: np.ndarray, name: str, where) -> None:
+        task, tol = self.task, self.tolerance
+        low, high = np.asarray(task.low, dtype=float), np.asarray(task.high, dtype=float)
+        out = np.flatnonzero(np.any((x < low - tol) | (x > high + tol), axis=1))
+        if out.size:
+            i = int(out[0])
+            raise DemonstrationFileError(
+                f"{name}: {where(i)}: state {x[i].tolist()} is outside the region "
+                f"[{low.tolist()}, {high.tolist()}] by more than the tolerance {tol}")
+        if callable(getattr(task, "clearance", None)) and getattr(task, "obstacles", ()):
+            c = np.asarray(task.clearance(x), dtype=float)
+            inside = np.flatnonzero(c < -tol)
+            if inside.size:
+                i = int(inside[0])
+                raise DemonstrationFileError(
+                    f"{name}: {where(i)}: state {x[i].tolist()} is inside an obstacle "
+                    f"(signed distance {c[i]:.4g} < -tolerance {tol})")
+
+
+def demonstration_files(path: Path | str) -> list[Path]:
+    """The files of ``--demos PATH``: the file itself, or a folder's ``.npz``/``.csv`` files in name order."""
+    path = Path(path)
+    if path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in DEMO_SUFFIXES)
+        if not files:
+            raise DemonstrationFileError(f"{path}: folder holds no .npz or .csv files")
+        return files
+    if not path.exists():
+        raise DemonstrationFileError(f"{path}: no such file or folder")
+    return [path]
+
+
+def read_demonstrations(paths: Iterable[Path | str] | Path | str, task: Any, tolerance: float = 0.02,
+                        known: dict[str, str] | None = None) -> list[RecordedDemonstration]:
+    """Read and validate demonstration files (a file, a folder, or several of either).
+
+    Args:
+        known: ``digest -> where`` of demonstrations already held (e.g. a session's);
+            a file with the same numbers is refused.
+
+    Raises:
+        DemonstrationFileError: a check of :class:`DemonstrationReader` fails, or two files
+            (or a file and a ``known`` one) hold the same demonstration.
+    """
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    reader = DemonstrationReader(task, tolerance)
+    seen = dict(known or {})
+    out = []
+    for p in paths:
+        for f in demonstration_files(p):
+            rec = reader.read(f)
+            if rec.digest in seen:
+                raise DemonstrationFileError(f"{rec.source}: the same demonstration as {seen[rec.digest]}")
+            seen[rec.digest] = rec.source
+            out.append(rec)
+    return out

@@ -1,0 +1,482 @@
+"""A teaching session: a folder holding everything the next round of queries needs.
+
+Layout (``DIR/``)::
+
+    manifest.json      the commit point: format, task file and its SHA-256, settings, the
+                       demonstrations (file, SHA-256 of the file, hash of the numbers, samples,
+                       source), the rounds (queries, monitor, the learner's state after the
+                       round: strategy random state, last q = the warm start), the last monitor
+    task.toml          the task file, copied
+    demos/000.npz ...  the demonstrations (states, actions), in the order they were added
+    rounds/000.json    each round's queries and the planner's result; rounds/000.png its picture
+    policy.json        the exported policy parameters (``export``)
+
+Every file is written atomically (:mod:`robot.session.atomic`) and ``manifest.json`` is
+written last: a process killed at any moment leaves the previous manifest or the new
+one, and the manifest lists only files that were completely written before it. A file
+the manifest does not list (left by a killed ``add``) is not part of the session and is
+overwritten by the next ``add``.
+
+The queries of a session are those of the simulated loop
+(:class:`planner.loop.ActiveLearner`) with the same demonstrations, settings and seed:
+round ``r`` is planned by a learner fitted on the session's demonstrations and
+restored to the state recorded after round ``r - 1``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from models.errors import ActiveBGMMError, SessionError, TaskError
+from robot.demonstration import Demonstration
+from robot.session.atomic import remove_temporaries, sha256_bytes, write_bytes_atomic, write_json_atomic
+from robot.session.demo_files import DemonstrationReader, RecordedDemonstration, npz_bytes, read_demonstrations
+from robot.session.settings import SessionSettings
+
+__all__ = ["Session", "NextQueries", "AddResult", "SessionStatus", "FORMAT", "VERSION", "MANIFEST"]
+
+FORMAT = "active-bgmm-session"
+VERSION = 1
+MANIFEST = "manifest.json"
+TASK_FILE = "task.toml"
+
+
+@dataclass(frozen=True)
+class NextQueries:
+    """The next queries of a session round.
+
+    Attributes:
+        round: the round's index (0 for the first).
+        n_demos: demonstrations the policy was fitted on.
+        strategy: the strategy's name.
+        queries: ``k`` ranked states to demonstrate from, best first.
+        scores: the strategy's score of each query.
+        predicted_success: the monitor (``None`` without a planning model).
+        would_stop: the stopping rule, ``predicted_success >= stop_at``.
+        q_entropy: ``H2(q)`` of the round's target approximation (``None`` when not planned).
+        file: the round's JSON file; figure: its picture (``None`` when not drawn).
+    """
+
+    round: int
+    n_demos: int
+    strategy: str
+    queries: tuple
+    scores: tuple
+    predicted_success: float | None
+    would_stop: bool
+    q_entropy: float | None
+    file: str
+    figure: str | None = None
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["queries"] = [list(q) for q in self.queries]
+        d["scores"] = list(self.scores)
+        return d
+
+
+@dataclass(frozen=True)
+class AddResult:
+    """What ``add`` did: the demonstration's file, the new count and the refitted model's monitor."""
+
+    file: str
+    source: str
+    samples: int
+    n_demos: int
+    n_components: int
+    predicted_success: float | None
+    would_stop: bool
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class SessionStatus:
+    """A session at a glance: rounds, demonstrations, the monitor and the stopping rule's verdict."""
+
+    folder: str
+    task: str
+    kind: str
+    strategy: str | None
+    seed: int
+    rounds: int
+    demonstrations: int
+    predicted_success: float | None
+    would_stop: bool
+    stop_at: float
+    monitor_demos: int | None
+    last_queries: tuple
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["last_queries"] = [list(q) for q in self.last_queries]
+        return d
+
+
+def _task_bytes(task: str | Path) -> bytes:
+    """The bytes of a task file given by built-in name or path (the loader's resolution)."""
+    from robot.tasks.loader import _resolve
+
+    file, _ = _resolve(task)
+    return file.read_bytes()
+
+
+class Session:
+    """A teaching session folder (see the module docstring); make one with :meth:`create`, open with :meth:`load`.
+
+    Example::
+
+        s = Session.create("sess", "reach2d", demos=["demo0.csv", "demo1.npz"])
+        nxt = s.next_queries(k=3)            # NextQueries: ranked states to demonstrate from
+        s.add_demonstration(states, actions) # validated, written, manifest updated, refitted
+        s.status()                           # SessionStatus
+    """
+
+    def __init__(self, folder: Path, manifest: dict, task: Any):
+        self.folder = Path(folder)
+        self._manifest = manifest
+        self.task = task
+        self.settings = SessionSettings.from_dict(manifest["settings"])
+
+    # ------------------------------------------------------------------ create / load
+
+    @classmethod
+    def create(cls, folder: Path | str, task: str | Path, demos: Iterable[Path | str] = (),
+               *, demonstrations: Iterable[Demonstration] = (), settings: SessionSettings | None = None,
+               strategy_default: bool = True) -> Session:
+        """Create a session in ``folder`` (new, or an empty folder).
+
+        Args:
+            task: a built-in task name or a TOML path (copied into the session).
+            demos: demonstration files or folders (:func:`~robot.session.demo_files.read_demonstrations`).
+            demonstrations: demonstrations given as objects (e.g. a simulated teacher's).
+            settings: the model settings (default :class:`SessionSettings`); the strategy is
+                fixed to the task kind's default when ``None``.
+
+        Raises:
+            SessionError: ``folder`` is a file or holds files already.
+            TaskError, DemonstrationFileError: the task or a demonstration does not load.
+        """
+        from robot.tasks import load_task
+
+        folder = Path(folder)
+        if folder.exists() and not folder.is_dir():
+            raise SessionError(f"{folder}: is a file, not a folder")
+        if folder.is_dir() and any(folder.iterdir()):
+            raise SessionError(f"{folder}: already holds files; a session needs a new or empty folder")
+        data = _task_bytes(task)
+        loaded = load_task(task)
+        settings = settings or SessionSettings()
+        if settings.strategy is None and strategy_default:
+            from planner.loop import default_strategy
+            from robot.registry import resolve, task_kind
+
+            settings = SessionSettings.from_dict(
+                settings.to_dict() | {"strategy": default_strategy(resolve(task_kind(loaded.kind).world))})
+        records = read_demonstrations(list(demos), loaded, settings.tolerance) if demos else []
+        reader = DemonstrationReader(loaded, settings.tolerance)
+        seen = {r.digest: r.source for r in records}
+        for i, d in enumerate(demonstrations):
+            rec = reader.from_arrays(d.states, d.actions, source=str(d.info.get("source", f"<demonstration {i}>")))
+            if rec.digest in seen:
+                raise SessionError(f"{rec.source}: the same demonstration as {seen[rec.digest]}")
+            seen[rec.digest] = rec.source
+            records.append(rec)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / "demos").mkdir(exist_ok=True)
+            (folder / "rounds").mkdir(exist_ok=True)
+        except OSError as exc:
+            raise SessionError(f"{folder}: cannot create the session folder ({exc.strerror})") from exc
+        write_bytes_atomic(folder / TASK_FILE, data)
+        manifest = {
+            "format": FORMAT,
+            "version": VERSION,
+            "task": {"file": TASK_FILE, "sha256": sha256_bytes(data), "name": loaded.name, "kind": loaded.kind},
+            "settings": settings.to_dict(),
+            "demonstrations": [],
+            "rounds": [],
+            "monitor": None,
+        }
+        session = cls(folder, manifest, _load_task_file(folder))
+        session._write_demos(records, manifest["demonstrations"])
+        session._commit(manifest)
+        return session
+
+    @classmethod
+    def load(cls, folder: Path | str) -> Session:
+        """Open a session; checks the format, the task file and every demonstration file against its hash.
+
+        Raises:
+            SessionError: no session there, another format or version, a file missing or changed.
+        """
+        folder = Path(folder)
+        path = folder / MANIFEST
+        if not folder.is_dir():
+            raise SessionError(f"{folder}: no such session folder")
+        if not path.is_file():
+            raise SessionError(f"{folder}: not a session (no {MANIFEST})")
+        try:
+            manifest = json.loads(path.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise SessionError(f"{path}: not a valid manifest ({exc})") from exc
+        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+            raise SessionError(f"{path}: not an {FORMAT} manifest")
+        if manifest.get("version") != VERSION:
+            raise SessionError(f"{path}: session version {manifest.get('version')!r}, this tool reads {VERSION}")
+        cls._check_file(folder, manifest["task"]["file"], manifest["task"]["sha256"])
+        for entry in manifest["demonstrations"]:
+            cls._check_file(folder, entry["file"], entry["sha256"])
+        return cls(folder, manifest, _load_task_file(folder))
+
+    @staticmethod
+    def _check_file(folder: Path, name: str, sha: str) -> None:
+        p = folder / name
+        if not p.is_file():
+            raise SessionError(f"{p}: listed in {MANIFEST} but missing")
+        if sha256_bytes(p.read_bytes()) != sha:
+            raise SessionError(f"{p}: changed since it was added (SHA-256 differs from {MANIFEST})")
+
+    # ------------------------------------------------------------------ state on disk
+
+    @property
+    def manifest(self) -> dict:
+        """A copy of the committed manifest."""
+        return json.loads(json.dumps(self._manifest))
+
+    @property
+    def n_demos(self) -> int:
+        return len(self._manifest["demonstrations"])
+
+    @property
+    def rounds(self) -> list[dict]:
+        return self.manifest["rounds"]
+
+    def _commit(self, manifest: dict) -> None:
+        write_json_atomic(self.folder / MANIFEST, manifest)
+        self._manifest = manifest
+
+    def _write_demos(self, records: list[RecordedDemonstration], entries: list[dict]) -> None:
+        """Write each demonstration's file (not yet committed) and append its manifest entry to ``entries``."""
+        for rec in records:
+            name = f"demos/{len(entries):03d}.npz"
+            data = npz_bytes(rec.demonstration.states, rec.demonstration.actions)
+            write_bytes_atomic(self.folder / name, data)
+            entries.append({"file": name, "sha256": sha256_bytes(data), "digest": rec.digest,
+                            "samples": int(len(rec.demonstration.states)), "source": rec.source})
+
+    def demonstrations(self) -> list[Demonstration]:
+        """The session's demonstrations, read from their files (in the order they were added)."""
+        out = []
+        for entry in self._manifest["demonstrations"]:
+            with np.load(io.BytesIO((self.folder / entry["file"]).read_bytes()), allow_pickle=False) as z:
+                states, actions = z["states"], z["actions"]
+            out.append(Demonstration(states=states, actions=actions, start=states[0], dt=float(self.task.dt),
+                                     reached=False, info={"source": entry["source"], "file": entry["file"]}))
+        return out
+
+    def learner(self, jobs: int | None = None):
+        """An :class:`~planner.loop.ActiveLearner` fitted on the session's demonstrations (no round restored)."""
+        demos = self.demonstrations()
+        if not demos:
+            raise SessionError(f"{self.folder}: the session holds no demonstrations yet; add one first")
+        return self.settings.learner(self.task, demonstrations=demos, jobs=jobs)
+
+    # ------------------------------------------------------------------ operations
+
+    def add_demonstration(self, states, actions, source: str = "<code>") -> AddResult:
+        """Validate a demonstration against the task, write it, commit it and refit the policy.
+
+        Raises:
+            DemonstrationFileError: a check of :class:`~robot.session.demo_files.DemonstrationReader`
+                fails, or the session already holds the same demonstration.
+        """
+        rec = DemonstrationReader(self.task, self.settings.tolerance).from_arrays(states, actions, source=source)
+        return self._add([rec])
+
+    def add_files(self, paths: Iterable[Path | str]) -> AddResult:
+        """Validate and add demonstration files (or folders of them), in order; committed together."""
+        known = {e["digest"]: f"{e['file']} (from {e['source']})" for e in self._manifest["demonstrations"]}
+        records = read_demonstrations(list(paths), self.task, self.settings.tolerance, known=known)
+        return self._add(records)
+
+    def _add(self, records: list[RecordedDemonstration]) -> AddResult:
+        from models.errors import DemonstrationFileError
+
+        for e in self._manifest["demonstrations"]:
+            for rec in records:
+                if rec.digest == e["digest"]:
+                    raise DemonstrationFileError(
+                        f"{rec.source}: the same demonstration as {e['file']} (from {e['source']}) already in the session")
+        remove_temporaries(self.folder / "demos")
+        manifest = self.manifest
+        self._write_demos(records, manifest["demonstrations"])
+        # refit on everything (cheap: the query planner is not built) for the monitor
+        learner = self.settings.learner(self.task, demonstrations=self.demonstrations() + [r.demonstration for r in records])
+        monitor = learner.predicted_success()
+        manifest["monitor"] = {"n_demos": len(manifest["demonstrations"]), "predicted_success": monitor,
+                               "would_stop": monitor is not None and monitor >= learner.stop_at}
+        self._commit(manifest)
+        last = manifest["demonstrations"][-1]
+        return AddResult(file=last["file"], source=last["source"], samples=last["samples"],
+                         n_demos=len(manifest["demonstrations"]),
+                         n_components=int(learner.policy.predictive_.n_components), predicted_success=monitor,
+                         would_stop=manifest["monitor"]["would_stop"])
+
+    def next_queries(self, k: int = 1, *, figure: bool = True, jobs: int | None = None) -> NextQueries:
+        """Plan the next ``k`` queries (the strategy's ranked states), write the round and its picture.
+
+        Asking again before a new demonstration re-plans that round from the same state (same
+        ``k``: the same queries), replacing it.
+        """
+        from robot.session.settings import check_int
+
+        k = check_int("k", k, 1, 100)
+        rounds = self._manifest["rounds"]
+        n = self.n_demos
+        replace = bool(rounds) and rounds[-1]["n_demos"] == n
+        index = len(rounds) - 1 if replace else len(rounds)
+        base = rounds[index - 1]["state"] if index > 0 else None
+        learner = self.learner(jobs=jobs)
+        if base is not None:
+            learner.restore(base)
+        res, sres = learner.propose(k)
+        monitor = learner.predicted_success()
+        stop = monitor is not None and monitor >= learner.stop_at
+        name = f"rounds/{index:03d}"
+        fig = None
+        if figure:
+            from robot.registry import query_figure
+
+            try:
+                p = query_figure(self.task.kind, learner, np.asarray(sres.queries), self.folder / f"{name}.png")
+                fig = None if p is None else f"{name}.png"
+            except (ActiveBGMMError, OSError, RuntimeError) as exc:  # a picture must not lose a round
+                fig = None
+                warnings.warn(f"no picture for round {index}: {exc}", stacklevel=2)
+        result = NextQueries(
+            round=index, n_demos=n, strategy=learner.strategy.name,
+            queries=tuple(tuple(float(v) for v in q) for q in np.asarray(sres.queries)[:k]),
+            scores=tuple(float(v) for v in np.asarray(sres.scores)[:k]), predicted_success=monitor, would_stop=stop,
+            q_entropy=None if res is None else float(res.q_entropy), file=f"{name}.json", figure=fig)
+        write_json_atomic(self.folder / result.file,
+                          result.to_dict() | {"strategy_info": dict(sres.info),
+                                              "result": None if res is None else res.to_dict()})
+        manifest = self.manifest
+        entry = {"index": index, "n_demos": n, "demonstrated": False, "queries": [list(q) for q in result.queries],
+                 "predicted_success": monitor, "would_stop": stop, "file": result.file, "state": learner.state(),
+                 "record": None}
+        manifest["rounds"] = manifest["rounds"][:index] + [entry]
+        manifest["monitor"] = {"n_demos": n, "predicted_success": monitor, "would_stop": stop}
+        self._commit(manifest)
+        return result
+
+    def status(self) -> SessionStatus:
+        """Rounds, demonstrations, the last monitor and the stopping rule's verdict (read from the manifest)."""
+        m = self._manifest
+        mon = m.get("monitor") or {}
+        last = m["rounds"][-1]["queries"] if m["rounds"] else []
+        return SessionStatus(
+            folder=str(self.folder), task=m["task"]["name"], kind=m["task"]["kind"], strategy=self.settings.strategy,
+            seed=self.settings.seed, rounds=len(m["rounds"]), demonstrations=len(m["demonstrations"]),
+            predicted_success=mon.get("predicted_success"), would_stop=bool(mon.get("would_stop", False)),
+            stop_at=self.settings.stop_at, monitor_demos=mon.get("n_demos"),
+            last_queries=tuple(tuple(q) for q in last))
+
+    def export_policy(self, path: Path | str | None = None) -> Path:
+        """Write the fitted policy's parameters as JSON (default ``DIR/policy.json``) and return the path.
+
+        The file holds the BGMM's Student-t predictive over ``(x, u)`` (``weights``,
+        ``locations``, ``scales``, ``dofs``; the first ``n_states`` coordinates are the
+        state), the tracker's goal and ``dt``, and the session's settings.
+        """
+        learner = self.learner()
+        pred = learner.policy.predictive_
+        tracker = learner.tracker
+        data = {
+            "task": self._manifest["task"]["name"], "kind": self._manifest["task"]["kind"],
+            "n_demos": self.n_demos, "settings": self.settings.to_dict(),
+            "policy": {"n_states": int(learner.policy.n_states_), "n_actions": int(learner.policy.n_actions_),
+                       "weights": pred.weights.tolist(), "locations": pred.locations.tolist(),
+                       "scales": pred.scales.tolist(), "dofs": pred.dofs.tolist()},
+            "tracker": {"goal": np.asarray(tracker.goal).tolist(), "dt": float(tracker.dt),
+                        "slope": getattr(tracker, "slope_", None), "offset": getattr(tracker, "offset_", None)},
+        }
+        path = self.folder / "policy.json" if path is None else Path(path)
+        write_json_atomic(path, data)
+        return path
+
+    # ------------------------------------------------------------------ simulated runs
+
+    def record_round(self, learner, record, result: dict) -> None:
+        """Commit one round of a simulated run: its new (teacher's) demonstrations, the round and the state.
+
+        ``learner``'s demonstrations beyond the session's are the round's new ones.
+        """
+        manifest = self.manifest
+        new = learner.demonstrations[len(manifest["demonstrations"]):]
+        reader = DemonstrationReader(self.task, self.settings.tolerance)
+        records = [reader.from_arrays(d.states, d.actions, source=f"<teacher, round {record.iteration}>") for d in new]
+        self._write_demos(records, manifest["demonstrations"])
+        index = len(manifest["rounds"])
+        name = f"rounds/{index:03d}.json"
+        write_json_atomic(self.folder / name, result)
+        state = learner.state()
+        teacher = getattr(learner.world, "teacher", None)
+        if teacher is not None and hasattr(getattr(teacher, "rng", None), "bit_generator"):
+            state["teacher_rng"] = teacher.rng.bit_generator.state
+        manifest["rounds"].append({
+            "index": index, "n_demos": record.n_demos, "demonstrated": bool(new), "queries": record.queries,
+            "predicted_success": record.predicted_success, "would_stop": record.would_stop, "file": name,
+            "state": state, "record": record.to_dict()})
+        manifest["monitor"] = {"n_demos": record.n_demos, "predicted_success": record.predicted_success,
+                               "would_stop": record.would_stop}
+        self._commit(manifest)
+
+    def resume(self, jobs: int | None = None):
+        """The learner of a simulated run, continued where it was recorded, and the round files kept.
+
+        A last round that only validated its query (the run had ended there) is planned again.
+
+        Returns:
+            ``(learner, rounds)``: the learner (history, demonstrations and state restored) and
+            the contents of the kept rounds' files.
+        """
+        from planner.loop import RoundRecord
+
+        rounds = [r for r in self._manifest["rounds"] if r["record"] is not None]
+        if len(rounds) != len(self._manifest["rounds"]):
+            raise SessionError(f"{self.folder}: has rounds of a person's session; continue it with 'session next'")
+        if rounds and not rounds[-1]["demonstrated"]:
+            rounds = rounds[:-1]
+        learner = self.learner(jobs=jobs)
+        if rounds:
+            learner.restore(rounds[-1]["state"])
+            teacher = getattr(learner.world, "teacher", None)
+            if "teacher_rng" in rounds[-1]["state"] and teacher is not None:
+                teacher.rng.bit_generator.state = rounds[-1]["state"]["teacher_rng"]
+        learner.history.extend(RoundRecord(**r["record"]) for r in rounds)
+        n_init = len(learner.world.initial_starts())
+        learner.demonstrated_from.extend(np.asarray(d.start) for d in learner.demonstrations[n_init:])
+        files = [json.loads((self.folder / r["file"]).read_text(encoding="utf-8")) for r in rounds]
+        manifest = self.manifest
+        manifest["rounds"] = manifest["rounds"][: len(rounds)]
+        self._commit(manifest)
+        return learner, files
+
+
+def _load_task_file(folder: Path) -> Any:
+    from robot.tasks import load_task
+
+    try:
+        return load_task(folder / TASK_FILE)
+    except TaskError as exc:
+        raise SessionError(f"{folder / TASK_FILE}: the session's task no longer loads: {exc}") from exc
