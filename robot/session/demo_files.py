@@ -252,13 +252,13 @@ class DemonstrationReader:
                     raise DemonstrationFileError(f"{name}: {times.size} times for {len(x)} states")
                 bad = np.flatnonzero(~np.isfinite(times))
                 if bad.size:
-                    raise DemonstrationFileError(f"{name}: {where(int(bad[0]))}: non-finite time {times[bad[0]]!r}")
+                    raise DemonstrationFileError(f"{name}: {where(int(bad[0]))}: non-finite time {float(times[bad[0]])!r}")
                 step = np.diff(times)
                 bad = np.flatnonzero(step <= 0)
                 if bad.size:
                     i = int(bad[0]) + 1
                     raise DemonstrationFileError(
-                        f"{name}: {where(i)}: time {times[i]!r} does not increase (previous {times[i - 1]!r})")
+                        f"{name}: {where(i)}: time {float(times[i])!r} does not increase (previous {float(times[i - 1])!r})")
             else:
                 if dt is None:
                     raise DemonstrationFileError(f"{name}: needs actions, times t or a period dt")
