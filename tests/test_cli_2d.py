@@ -149,7 +149,7 @@ def test_a_query_the_teacher_cannot_serve_is_noted_and_the_next_one_offered():
 @pytest.mark.parametrize("args, message", [
     (["--strategy", "bogus"], "unknown strategy 'bogus'"),
     (["--strategy", ","], "--strategy needs at least one name"),
-    (["--batch", "0"], "--batch must be >= 1"),
+    (["--batch", "0"], "--batch must be in [1, 100], got 0"),
     (["--stop-at", "1.5"], "--stop-at must be in (0, 1]"),
     (["--prune-dof", "-1"], "--prune-dof must be >= 0"),
 ])

@@ -48,7 +48,7 @@ def assert_clean_error(proc, message):
     (["--beta", "nan"], "--beta must be finite"),
     (["--beta", "0"], "--beta must be in (0, 1e+06]"),
     (["--iterations", "100000000"], "--iterations must be in [0, 10000]"),
-    (["--task", "../robot"], "is a directory, not a TOML file"),
+    (["--task", str(ROOT / "robot")], "is a directory, not a TOML file"),
 ])
 def test_bad_flags_are_clean_errors_and_create_nothing(tmp_path, args, message):
     proc = cli(*args, "--out", tmp_path / "o", "--no-progress", cwd=tmp_path)
@@ -106,6 +106,7 @@ def test_a_start_with_no_path_to_the_goal_is_refused_at_load(tmp_path):
         load_task(path)
 
 
+@pytest.mark.slow
 def test_teaching_workflow_on_the_command_line(tmp_path):
     """create -> next -> add -> status -> export, each printing what the README shows; bad input is clean."""
     from planner.loop import ActiveLearner
