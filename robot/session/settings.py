@@ -48,7 +48,7 @@ class SessionSettings:
         q_components: components of ``q(x)``, 1..64 (``None``: the kind's default).
         n_queries: queries of the multi-start per round, 1..100.
         batch: demonstrations per round of a simulated run, 1..100.
-        stabilizer: ``calibrated`` or ``fixed``.
+        stabilizer: ``auto`` (default), ``calibrated`` or ``fixed`` (:data:`planner.loop.STABILIZERS`).
         stop_at: the stopping rule's threshold on the monitor, in ``(0, 1]``.
         beta: weight of the region prior, in ``(0, 1e6]``.
         prune_dof: the BGMM's pruning threshold, in ``[0, 1e6]``.
@@ -61,7 +61,7 @@ class SessionSettings:
     q_components: int | None = None
     n_queries: int = 3
     batch: int = 1
-    stabilizer: str = "calibrated"
+    stabilizer: str = "auto"
     stop_at: float = 0.95
     beta: float = 1.0
     prune_dof: float = 0.5
