@@ -234,3 +234,52 @@ def test_bad_parallel_and_repair_options_are_named():
         MultiStartSolver(Target(target_terms, dim=2), [], [-1, -1], [1, 1], repair_steps=-1)
     with pytest.raises(InvalidInputError, match="repair_steps"):
         MultiStartSolver(Target(target_terms, dim=2), [], [-1, -1], [1, 1], repair_steps=2.5)
+
+
+def test_region_prior_of_a_union_is_the_volume_weighted_gaussian_mixture():
+    """RegionPrior on several boxes against scipy's normal densities, mixed by volume by hand."""
+    low = np.array([[0.0, 0.0], [2.0, -1.0]])
+    high = np.array([[1.0, 2.0], [5.0, 0.0]])
+    prior = RegionPrior(low, high, beta=0.7)
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 6, (50, 2))
+    vol = np.prod(high - low, axis=1)
+    ref = np.log(sum(v / vol.sum() * multivariate_normal(0.5 * (lo + hi), np.diag((hi - lo) ** 2 / 12)).pdf(X)
+                     for v, lo, hi in zip(vol, low, high)))
+    assert np.allclose(prior.log_density(X), ref, atol=1e-12)
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("f", [x], [prior.expression(x, ca.SX.sym("p", 0))])
+    assert np.allclose([float(f(xi)) for xi in X], 0.7 * ref, atol=1e-10)
+
+
+def test_region_prior_of_one_box_is_unchanged():
+    prior = RegionPrior([-1.0, -2.0], [1.0, 2.0], beta=2.0)
+    x = np.array([0.3, -1.1])
+    var = np.array([4.0, 16.0]) / 12.0
+    expected = 2.0 * (-0.5 * np.sum(x ** 2 / var) - 0.5 * np.sum(np.log(2 * np.pi * var)))
+    xs = ca.SX.sym("x", 2)
+    assert float(ca.Function("f", [xs], [prior.expression(xs, ca.SX.sym("p", 0))])(x)) == pytest.approx(expected, abs=1e-12)
+
+
+def test_mapped_term_is_the_term_at_the_features_with_chain_rule_gradients():
+    """t(φ(x)) against the term evaluated at φ(x) by hand, and its gradient against central differences."""
+    from planner.terms import MappedTerm
+
+    xs = ca.SX.sym("x", 3)
+    phi = ca.Function("phi", [xs], [ca.vertcat(ca.sin(xs[0]) + xs[1] ** 2, xs[2] * xs[0])])
+    inner = RegionPrior([-1.0, -1.0], [1.0, 2.0], beta=1.0)
+    term = MappedTerm(inner, phi)
+    p = ca.SX.sym("p", 0)
+    f = ca.Function("f", [xs], [term.expression(xs, p)])
+    g = ca.Function("g", [xs], [ca.gradient(term.expression(xs, p), xs)])
+    rng = np.random.default_rng(1)
+    for x in rng.normal(size=(5, 3)):
+        y = np.array([np.sin(x[0]) + x[1] ** 2, x[2] * x[0]])
+        assert float(f(x)) == pytest.approx(float(inner.log_density(y[None])[0]), abs=1e-12)
+        h = 1e-6
+        fd = [(float(f(x + h * e)) - float(f(x - h * e))) / (2 * h) for e in np.eye(3)]
+        assert np.allclose(np.array(g(x)).ravel(), fd, atol=1e-7)
+    X = ca.MX.sym("X", 3, 4)
+    batch = ca.Function("b", [X], [term.batch_expression(X, ca.MX.sym("p", 0))])
+    pts = rng.normal(size=(3, 4))
+    assert np.allclose(np.array(batch(pts)).ravel(), [float(f(c)) for c in pts.T], atol=1e-12)

@@ -14,7 +14,11 @@ from .model import load_panda
 if TYPE_CHECKING:
     from robot.tasks.panda import PandaTask
 
-__all__ = ["feasibility_margin", "infeasibility", "validate_task"]
+__all__ = ["REGION_CHECK_DRAWS", "feasibility_margin", "infeasibility", "validate_task"]
+
+#: Draws of the load-time region check: a region with no feasible start in this many
+#: (an acceptance below ~5 %) is refused.
+REGION_CHECK_DRAWS = 60
 
 
 def infeasibility(task: PandaTask, q: np.ndarray, world: CollisionWorld | None = None) -> str | None:
@@ -88,6 +92,6 @@ def validate_task(task: PandaTask) -> None:
 
         try:
             RegionStartSampler(task, lambda q: feasibility_margin(task, world, q)).sample(
-                np.random.default_rng(0), max_draws=200)
+                np.random.default_rng(0), max_draws=REGION_CHECK_DRAWS)
         except InfeasibleError as exc:
             raise TaskError(f"{task.source}: region_of_interest: {exc}") from None

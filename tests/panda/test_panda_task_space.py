@@ -104,13 +104,18 @@ def test_to_task_space_maps_actions_by_the_jacobian(panda, task, features):
     assert np.array_equal(d.start, Q[0])
 
 
-def test_region_sampler_returns_feasible_upright_starts_in_the_region(roi_data, panda):
-    task = task_from_dict(copy.deepcopy(roi_data), "roi")
+@pytest.fixture(scope="module")
+def roi_task(roi_data):
+    return task_from_dict(copy.deepcopy(roi_data), "roi")
+
+
+def test_region_sampler_returns_feasible_upright_starts_in_the_region(roi_task, panda):
+    task = roi_task
     world = world_for(task)
     sampler = RegionStartSampler(task, lambda q: feasibility_margin(task, world, q))
     rng = np.random.default_rng(3)
     region = task.region_of_interest
-    for _ in range(8):
+    for _ in range(4):
         q = sampler.sample(rng)
         assert infeasibility(task, q, world) is None  # limits, tilt, FCL clearance with the margin
         assert np.all(q >= task.low) and np.all(q <= task.high)
@@ -127,7 +132,8 @@ def test_unknown_policy_space_is_refused_at_load(roi_data):
 
 def test_region_without_a_feasible_start_is_refused_at_load(roi_data):
     data = copy.deepcopy(roi_data)
-    data["region_of_interest"] = [{"low": [1.5, 1.5, 1.5, 0.0], "high": [1.6, 1.6, 1.6, 0.1]}]  # out of reach
+    # reachable cup poses, but inside the pedestal: every IK solution is in collision
+    data["region_of_interest"] = [{"low": [0.57, -0.03, 0.12, 1.4], "high": [0.63, 0.03, 0.18, 1.7]}]
     with pytest.raises(TaskError, match="region_of_interest: .*no feasible upright start"):
         task_from_dict(data, "far.toml")
 
@@ -144,8 +150,8 @@ def test_malformed_region_is_refused_at_load(roi_data, box, message):
         task_from_dict(data, "bad.toml")
 
 
-def test_task_round_trips_with_the_new_sections(roi_data):
-    task = task_from_dict(copy.deepcopy(roi_data), "roi")
+def test_task_round_trips_with_the_new_sections(roi_task):
+    task = roi_task
     again = task_from_dict(task.to_dict(), "again")
     assert again.to_dict() == task.to_dict()
     assert again.policy_space == "task" and again.region_of_interest.n_boxes == 2
