@@ -12,7 +12,12 @@ demonstrates from ``--oracle-candidates`` random starts, refits on each, and
 keeps the one with the best success on validation starts (drawn with another
 seed, disjoint from the held-out ones). No strategy of the tool does this.
 
-Held-out success is judged by the planning model (``--evaluator model``, the
+On a task kind without a planning model (the Panda) held-out success is judged
+by the world's own MuJoCo rollouts from the task's held-out starts (``[held_out]``
+in the task file; ``--held-out`` and ``--evaluator`` then do not apply), and
+the oracle is not available.
+
+Held-out success on the 2D layouts is judged by the planning model (``--evaluator model``, the
 point dynamics and rectangles in closed form; ``tests/test_planning_model.py``
 pins its agreement with MuJoCo) or by MuJoCo rollouts (``--evaluator mujoco``,
 ~15x slower). Strategies never see the held-out starts or the evaluator.
@@ -107,8 +112,14 @@ def run_one(job: dict) -> list[dict]:
 
     task = load_task(job["layout"])
     world = make_world(task, seed=job["seed"])
-    starts = held_out(task, job["held_out"], HELD_OUT_SEED)
-    evaluate = evaluator(task, starts, job["evaluator"])
+    if task.kind == "point2d":
+        starts = held_out(task, job["held_out"], HELD_OUT_SEED)
+        evaluate = evaluator(task, starts, job["evaluator"])
+    else:  # a kind without a planning model: its own held-out starts (task file), MuJoCo rollouts
+        starts = np.asarray(world.held_out_starts())
+
+        def evaluate(policy):
+            return world.success_rate(policy, starts)
     name = job["strategy"]
     base_name, options = parse_spec(name)
     learner = ActiveLearner(world, strategy="random" if name == "oracle" else base_name, seed=job["seed"],
@@ -147,6 +158,25 @@ def run_one(job: dict) -> list[dict]:
         with open(job["log"], "a") as fh:
             fh.write(json.dumps(row) + "\n")
     return rows
+
+
+def _run_key(row: dict) -> tuple:
+    """What makes two runs the same: layout, strategy, seed and the settings that change the rows."""
+    return (row["layout"], row["strategy"], row["seed"], row.get("evaluator"), row.get("stabilizer", "auto"),
+            row.get("n_components"))
+
+
+def completed_runs(log: Path, rounds: int) -> dict[tuple, list[dict]]:
+    """The runs of ``log`` (a ``.jsonl``) with every round ``0..rounds``, by :func:`_run_key`."""
+    by: dict[tuple, dict[int, dict]] = {}
+    for line in log.read_text().splitlines():
+        if line.strip():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:  # a line cut short by a kill
+                continue
+            by.setdefault(_run_key(row), {})[row["round"]] = row
+    return {k: [v[i] for i in range(rounds + 1)] for k, v in by.items() if set(v) >= set(range(rounds + 1))}
 
 
 def parse_spec(spec: str) -> tuple[str, dict]:
@@ -303,6 +333,9 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", type=Path, default=Path("bench/results/learning_curves"))
     p.add_argument("--figure", type=Path, default=None, help="default: <out>.png")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the complete runs already in <out>.jsonl (same layout, strategy, seed and settings) "
+                        "and run only the others")
     p.add_argument("--from", dest="sources", type=Path, nargs="+", default=None,
                    help="summarise the rows of earlier runs (their .json or .jsonl files) instead of running")
     args = p.parse_args(argv)
@@ -331,12 +364,21 @@ def main(argv=None) -> int:
         p.error("--seeds, --jobs >= 1, --rounds >= 0, --held-out >= 2")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     log = args.out.with_suffix(".jsonl")
-    log.write_text("")
     jobs = [dict(layout=l, strategy=s, seed=sd, rounds=args.rounds, held_out=args.held_out, batch=args.batch,
                  evaluator=args.evaluator, stabilizer=args.stabilizer, oracle_candidates=args.oracle_candidates,
                  monitor_q=args.monitor_q, n_components=args.n_components, log=str(log))
             for l in args.layouts.split(",") for sd in range(args.seeds) for s in strategies]
     rows: list[dict] = []
+    if args.resume and log.is_file():
+        done = completed_runs(log, args.rounds)
+        keep = [j for j in jobs if _run_key(j) in done]
+        for j in keep:
+            rows += done[_run_key(j)]
+        jobs = [j for j in jobs if _run_key(j) not in done]
+        print(f"--resume: {len(keep)} complete runs kept from {log}, {len(jobs)} to run", file=sys.stderr)
+    tmp_log = log.with_suffix(".jsonl.tmp")
+    tmp_log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    os.replace(tmp_log, log)
     t0 = time.perf_counter()
     from tqdm import tqdm
 

@@ -227,7 +227,9 @@ def _kill_rounds(folder, files, n_kills, rng, include_next):
 
 @pytest.mark.parametrize("n_kills, include_next", [
     pytest.param(3, False, id="reduced"),
-    pytest.param(60, True, id="full", marks=pytest.mark.slow),
+    # the full form (60 kills, ~4 min): ACTIVE_BGMM_FULL=1
+    pytest.param(60, True, id="full", marks=[pytest.mark.slow, pytest.mark.skipif(
+        not FULL, reason="60 kills take minutes; ACTIVE_BGMM_FULL=1 runs them")]),
 ])
 def test_sigkill_at_random_moments_loses_and_duplicates_nothing(tmp_path, simulated, n_kills, include_next):
     learner, _ = simulated

@@ -46,7 +46,9 @@ _HELD_OUT_MEMORY: dict[str, np.ndarray] = {}
 
 
 def _task_key(task: PandaTask) -> str:
-    blob = json.dumps({"task": task.to_dict(), "version": _HELD_OUT_VERSION}, sort_keys=True)
+    # the policy's representation does not change which starts are held out
+    data = {k: v for k, v in task.to_dict().items() if k != "policy"}
+    blob = json.dumps({"task": data, "version": _HELD_OUT_VERSION}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -155,6 +157,10 @@ class PandaWorld:
         """
         if self.sampler is not None:
             return self.sampler.sample(rng)
+        return self.uniform_start(rng)
+
+    def uniform_start(self, rng: np.random.Generator) -> np.ndarray:
+        """A start uniform on the feasible part of the whole query region (joint space), by rejection."""
         task = self.task
         margin = task.tolerances.collision_margin
         for _ in range(_MAX_BATCHES):

@@ -106,5 +106,5 @@ def test_queries_converged_and_are_local_maxima(world, planned):
 def test_best_query_beats_many_random_feasible_configurations(world, planned):
     _, planner, result = planned
     rng = np.random.default_rng(2)
-    samples = np.array([world.random_start(rng) for _ in range(300)])
+    samples = np.array([world.uniform_start(rng) for _ in range(300)])
     assert result.best.log_target >= planner.target.evaluate(samples).max()

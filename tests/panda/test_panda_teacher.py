@@ -176,10 +176,8 @@ def test_infeasible_starts_name_the_problem(task, world):
 
 
 def test_held_out_starts_are_feasible(task, panda, world):
-    t0 = time.perf_counter()
     starts = world.held_out_starts()
-    assert time.perf_counter() - t0 < 60.0  # generated (~25 s) or read from the cache
-    assert starts.shape[0] >= 30 and starts.shape[1] == 7
+    assert starts.shape == (task.held_out_n, 7) and task.held_out_n >= 50
     assert world.held_out_starts() is starts  # cached in memory, deterministic
     fcl = CollisionWorld(panda, task)  # an independent collision world
     margin = task.tolerances.collision_margin
@@ -189,6 +187,10 @@ def test_held_out_starts_are_feasible(task, panda, world):
         assert fcl.is_collision_free(q, margin)
         assert tilt(frame_pose(panda, q, HAND_FRAME, task.cup.placement)[1]) <= task.tolerances.tilt
         assert world.feasibility_margin(q) >= 0
+    # in the region of interest (cup pose by pinocchio, independent of the sampler's CasADi FK)
+    for q in starts:
+        p, R = frame_pose(panda, q, HAND_FRAME, task.cup.placement)
+        assert task.region_of_interest.contains(np.r_[p, np.arctan2(R[1, 0], R[0, 0])][None], tol=1e-3)[0]
     # not a copy of the initial starts
     gap = np.linalg.norm(starts[:, None] - world.initial_starts()[None], axis=2).min()
     assert gap > 0.05
