@@ -106,20 +106,32 @@ def _exact_box_sdf(X, c, h):
     return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
 
 
-def test_smooth_box_distance_is_within_its_bias_of_the_exact_one_on_a_dense_grid():
+def test_smooth_box_distance_and_the_nlp_bound_against_the_exact_distance():
+    """The smooth distance vs the exact one (written here) on a dense grid.
+
+    Measured with τ = 1e-3: the smooth distance never under-estimates the exact one
+    and over-estimates it by at most 2.314 τ, on the box's medial line where its
+    centre line crosses it (τ from ``|z|_τ``, τ from the outer root, 0.31 τ from the
+    smooth max; the grid, step 0.01, contains that point). The NLP's bound must cover
+    the over-estimate (feasible points keep the exact margin) without being
+    over-conservative: its offset above the margin (``BoxClearance.bias``: 5.09 τ,
+    2.2 x the measured over-estimate) must lie in [1, 3] x it. Read off the NLP rows.
+    """
+    tau, margin = 1e-3, 0.05
     c, h = np.array([0.2, -0.1]), np.array([0.3, 0.15])
-    con = BoxClearance([c], [h], margin=0.0, tau=1e-3)
+    con = BoxClearance([c], [h], margin=margin, tau=tau)
     x = ca.MX.sym("x", 2)
-    f = ca.Function("d", [x], [con.rows(x).g])
-    xs = np.linspace(-1, 1, 301)
+    rows = con.rows(x)
+    f = ca.Function("d", [x], [rows.g])
+    xs = np.linspace(-1, 1, 201)
     X = np.array(np.meshgrid(xs, xs)).reshape(2, -1).T
-    smooth = np.asarray(f.map(len(X))(X.T)).ravel()
-    exact = _exact_box_sdf(X, c, h)
-    bias = BoxClearance.bias(1e-3, 2)
-    assert np.all(smooth <= exact + bias + 1e-12)
-    assert np.all(smooth >= exact - 1e-3 * np.log(2) - 1e-12)
-    # the NLP bound keeps the exact margin
-    assert con.rows(x).lb[0] == pytest.approx(bias)
+    err = np.asarray(f.map(len(X))(X.T)).ravel() - _exact_box_sdf(X, c, h)
+    over = err.max()
+    assert 2.30 * tau <= over <= 2.33 * tau
+    assert err.min() >= -1e-12
+    offset = rows.lb[0] - margin
+    assert over <= offset <= 3 * over
+    assert np.isinf(rows.ub[0])
 
 
 def test_numeric_constraint_in_ipopt_matches_expression_constraint():
@@ -234,3 +246,46 @@ def test_bad_parallel_and_repair_options_are_named():
         MultiStartSolver(Target(target_terms, dim=2), [], [-1, -1], [1, 1], repair_steps=-1)
     with pytest.raises(InvalidInputError, match="repair_steps"):
         MultiStartSolver(Target(target_terms, dim=2), [], [-1, -1], [1, 1], repair_steps=2.5)
+
+
+def _second_differences(f, x, h):
+    """Central second differences of a scalar ``f`` at ``x``: ``(D, D)``."""
+    d = len(x)
+    E = h * np.eye(d)
+    H = np.empty((d, d))
+    for i in range(d):
+        for j in range(d):
+            H[i, j] = (f(x + E[i] + E[j]) - f(x + E[i] - E[j]) - f(x - E[i] + E[j]) + f(x - E[i] - E[j])) / (4 * h * h)
+    return H
+
+
+def test_query_hess_lag_equals_second_differences_of_the_values(policy_xu):
+    """IPOPT's ``hess_lag`` of the query NLP against finite differences of values checked elsewhere.
+
+    ``lam_f·(-log p̃) + lam_gᵀ g``: the objective's values are the target's (equal to numpy's
+    ``renyi2`` above), the constraints' the smooth box distance (against the exact one above)
+    and a cubic. Measured: relative error 6.7e-7 (h = 1e-4, second differences); bound 3e-6
+    (factor 4.5).
+    A flipped sign, a dropped ``lam_f`` or a missing constraint part is off by O(1).
+    """
+    target = Target([InformationDensity(policy_xu), RegionPrior([-1, -1], [1, 1], beta=0.5)], dim=2)
+    box = BoxClearance([[0.3, 0.2]], [[0.2, 0.1]], margin=0.05, tau=1e-2)
+    circle = ExpressionConstraint(lambda x: ca.sumsqr(x) + 0.5 * x[0] * x[1] ** 2, 0.1, np.inf)
+    solver = MultiStartSolver(target, [box, circle], [-2, -2], [2, 2])
+    assert solver.hessian == "exact"
+    hess_lag = solver._solver.get_function("nlp_hess_l")
+    p = target.parameters()
+    rng = np.random.default_rng(8)
+    worst = 0.0
+    for x0 in rng.uniform(-1.2, 1.2, (4, 2)):
+        lam_f, lam_g = rng.uniform(0.5, 2.0), rng.normal(size=2)
+
+        def lagrangian(x):
+            g = np.asarray(solver._g(x)).ravel()
+            return -lam_f * target.evaluate(x[None])[0] + lam_g @ g
+
+        ours = np.asarray(ca.densify(hess_lag(x0, p, lam_f, lam_g)))
+        ours = np.triu(ours) + np.triu(ours, 1).T
+        ref = _second_differences(lagrangian, x0, 1e-4)
+        worst = max(worst, np.max(np.abs(ours - ref)) / np.max(np.abs(ref)))
+    assert worst <= 3e-6, worst

@@ -9,6 +9,8 @@ import pytest
 from robot.panda import CollisionCallback, CollisionWorld, frame_pose
 from robot.panda.collision import CUP, srdf_disabled_pairs
 
+from _panda_reference import TWO_SIDED_TOL, CoalReference
+
 
 @pytest.fixture(scope="module")
 def world(panda, task):
@@ -72,6 +74,29 @@ def test_distance_is_bounded_by_the_hull_vertices(world, panda, task):
                 if (link, name) in world.pairs:
                     bound = box.signed_distance(verts).min()
                     assert d[world.pairs.index((link, name))] <= bound + 1e-4
+
+
+def test_distances_equal_coal_on_pinocchio_geometry(world, panda, task):
+    """Every pair against an independent reference (coal on pinocchio's placed geometry), both signs.
+
+    Two-sided where both sides are single convex shapes (links, cup, obstacles): a bias
+    either way fails. A finger is four boxes in the reference and their union's hull in
+    the world, whose distance can only be smaller.
+    """
+    ref = CoalReference(panda, task)
+    rng = np.random.default_rng(11)
+    single = np.array([ref.single_shape(a) and ref.single_shape(b) for a, b in world.pairs])
+    errors, finger_gaps, n_penetrating = [], [], 0
+    for _ in range(30):
+        q = rng.uniform(panda.lower, panda.upper)
+        d, r = world.distances(q), ref.distances(q, world.pairs)
+        errors.append((d - r)[single])
+        finger_gaps.append((r - d)[~single])
+        n_penetrating += int(np.sum(r[single] < 0))
+    errors, finger_gaps = np.concatenate(errors), np.concatenate(finger_gaps)
+    assert errors.size > 1000 and n_penetrating >= 10  # both signs of the distance are exercised
+    assert np.max(np.abs(errors)) <= TWO_SIDED_TOL
+    assert np.min(finger_gaps) >= -TWO_SIDED_TOL
 
 
 def test_jacobian_matches_central_differences(world, panda):

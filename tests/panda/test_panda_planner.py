@@ -18,9 +18,11 @@ from planner.terms import JointLimits, UprightPrior  # noqa: E402
 from robot.panda.kinematics import frame_pose, symbolic_fk, tilt, tilt_versine  # noqa: E402
 from robot.panda.model import HAND_FRAME  # noqa: E402
 from robot.panda.problem import panda_problem  # noqa: E402
-from robot.panda.scene import build_scene, contacts, set_configuration  # noqa: E402
+from robot.panda.scene import build_scene  # noqa: E402
 from robot.panda.world import PandaWorld  # noqa: E402
 from robot.registry import DEFAULTS, planner_defaults  # noqa: E402
+
+from _panda_reference import MARGIN_TOL, TWO_SIDED_TOL, CoalReference, mujoco_contact_distances  # noqa: E402
 from robot.tasks import load_task  # noqa: E402
 
 D = DEFAULTS["panda"]
@@ -81,14 +83,20 @@ def test_every_query_is_feasible_by_independent_checks(world, planned):
     task = world.task
     model = build_scene(world.panda, task)
     data = mujoco.MjData(model)
+    ref = CoalReference(world.panda, task)  # shares no code with the planner's CollisionWorld
+    margin = task.tolerances.collision_margin
+    closest = []
     for q in result.candidates:
         x = np.array(q.x)
         assert np.all(x >= world.panda.lower) and np.all(x <= world.panda.upper)
-        assert world.collision.is_collision_free(x, task.tolerances.collision_margin)
+        closest.append(ref.min_distance(x, world.collision.pairs))
+        assert closest[-1] >= margin - TWO_SIDED_TOL
         assert tilt(task.cup_pose(x)[1]) <= task.tolerances.tilt + 1e-9
-        set_configuration(model, data, x)
-        mujoco.mj_forward(model, data)
-        assert contacts(model, data) == []
+        # MuJoCo reports every contact closer than the margin, with its distance
+        near = mujoco_contact_distances(model, data, x, margin)
+        assert all(dist >= margin - MARGIN_TOL for dist in near.values()), near
+    # the margin is what holds the optima back: some candidate sits on it (a -3 mm shift would show)
+    assert min(closest) <= margin + 1e-3
 
 
 def test_queries_converged_and_are_local_maxima(world, planned):
@@ -99,8 +107,8 @@ def test_queries_converged_and_are_local_maxima(world, planned):
         x = np.array(q.x)
         ball = x + 0.01 * rng.uniform(-1, 1, (300, 7))
         ok = np.array([problem.feasibility(b) >= 0 for b in ball])
-        if ok.any():
-            assert planner.target.evaluate(ball[ok]).max() <= q.log_target + 1e-6
+        assert ok.sum() >= 30  # not vacuous (measured: 146-300 of the 300 are feasible)
+        assert planner.target.evaluate(ball[ok]).max() <= q.log_target + 1e-6
 
 
 def test_best_query_beats_many_random_feasible_configurations(world, planned):

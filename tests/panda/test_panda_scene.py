@@ -9,7 +9,10 @@ from robot.panda import CollisionWorld, frame_pose
 from robot.panda.collision import CUP
 from robot.panda.scene import build_scene, contacts, render_configurations, set_configuration
 
+from _panda_reference import MARGIN_TOL, CoalReference, mujoco_contact_distances
+
 mujoco = pytest.importorskip("mujoco")
+
 
 
 @pytest.fixture(scope="module")
@@ -47,26 +50,38 @@ def test_starts_and_goal_have_no_contacts(model, task):
         assert contacts(model, data) == []
 
 
-def test_fcl_and_mujoco_agree_on_collisions(model, panda, task):
-    """FCL convex hulls vs MuJoCo (also convex hulls of the meshes), at random configurations."""
+def test_fcl_and_mujoco_contact_distances_agree_within_the_margin(panda, task):
+    """MuJoCo's contact distances (geom margin = the task's 1 cm clearance) against FCL, pair by pair.
+
+    Both use the convex hulls of the same link meshes, so where both sides are single
+    shapes the distances must agree both ways, and every pair FCL puts closer than the
+    margin must be a MuJoCo contact (and vice versa). Fingers: MuJoCo has the four
+    boxes, FCL their union's hull, whose distance can only be smaller.
+    """
+    model = build_scene(panda, task)  # its own: the geom margins are changed below
     world = CollisionWorld(panda, task)
+    ref = CoalReference(panda, task)
     data = mujoco.MjData(model)
+    margin = task.tolerances.collision_margin
     rng = np.random.default_rng(1)
-    agree, n_collide = 0, 0
-    n = 150
-    for _ in range(n):
+    errors, n_near = [], 0
+    for _ in range(300):
         q = rng.uniform(panda.lower, panda.upper)
-        set_configuration(model, data, q)
-        found = contacts(model, data)
-        free = world.is_collision_free(q)
-        agree += free == (not found)
-        n_collide += not free
-        if found and not free:
-            bodies = {model.body(model.geom_bodyid[model.geom(g).id]).name for pair in found for g in pair}
-            a, b, _ = world.closest_pair(q)
-            assert a in bodies or b in bodies or b in {g for pair in found for g in pair}
-    assert n_collide > 10  # the sample exercises both outcomes
-    assert agree >= 0.95 * n
+        mj = mujoco_contact_distances(model, data, q, margin)
+        d = world.distances(q)
+        for k, (a, b) in enumerate(world.pairs):
+            key = frozenset((a, b))
+            if ref.single_shape(a) and ref.single_shape(b):
+                if key in mj:
+                    errors.append(mj[key] - d[k])
+                    n_near += 0 <= mj[key] < margin
+                else:  # not reported: FCL must not put the pair inside the margin either
+                    assert d[k] >= margin - MARGIN_TOL, (a, b, d[k])
+            elif key in mj:
+                assert mj[key] >= d[k] - 1e-6
+    errors = np.array(errors)
+    assert errors.size > 100 and n_near > 20  # contacts inside the margin, not only penetrations
+    assert np.max(np.abs(errors)) <= MARGIN_TOL
 
 
 def test_contact_reported_against_an_obstacle(model, task):
@@ -90,11 +105,7 @@ def test_position_actuators_track(model, task):
 
 
 def test_render_writes_a_png(model, task, tmp_path):
-    try:
-        with mujoco.Renderer(model, height=32, width=32):
-            pass
-    except Exception as exc:  # no EGL / OpenGL on this machine
-        pytest.skip(f"offscreen rendering unavailable: {exc}")
+    # No skip: CI installs everything (MUJOCO_GL=egl), so a broken renderer must fail here.
     path = render_configurations(model, task.starts[:2], tmp_path / "fig" / "starts.png", width=160, height=120)
     assert path.is_file() and path.stat().st_size > 1000
     overlay = render_configurations(model, task.starts[:2], tmp_path / "overlay.png", mode="overlay",

@@ -14,7 +14,7 @@ import pytest  # noqa: E402
 
 from models.errors import InfeasibleError  # noqa: E402
 from models.poe import LinearTracker  # noqa: E402
-from robot.panda.collision import CUP, CollisionWorld  # noqa: E402
+from robot.panda.collision import CUP  # noqa: E402
 from robot.panda.feasibility import infeasibility  # noqa: E402
 from robot.panda.kinematics import frame_pose, solve_cup_ik, symbolic_fk, tilt  # noqa: E402
 from robot.panda.model import HAND_FRAME, load_panda  # noqa: E402
@@ -22,6 +22,8 @@ from robot.panda.rollout import rollout, scene_for, success_rate  # noqa: E402
 from robot.panda.scene import build_scene, contacts, set_configuration  # noqa: E402
 from robot.panda.teacher import choose_side, pre_insertion_point  # noqa: E402
 from robot.panda.world import PandaWorld, render_queries  # noqa: E402
+
+from _panda_reference import TWO_SIDED_TOL, CoalReference  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -181,12 +183,12 @@ def test_held_out_starts_are_feasible(task, panda, world):
     assert time.perf_counter() - t0 < 60.0  # generated (~25 s) or read from the cache
     assert starts.shape[0] >= 30 and starts.shape[1] == 7
     assert world.held_out_starts() is starts  # cached in memory, deterministic
-    fcl = CollisionWorld(panda, task)  # an independent collision world
+    ref = CoalReference(panda, task)  # shares no code with the world's CollisionWorld
     margin = task.tolerances.collision_margin
     for q in starts:
         assert np.all(q >= task.low) and np.all(q <= task.high)
         assert np.all(q >= panda.lower) and np.all(q <= panda.upper)
-        assert fcl.is_collision_free(q, margin)
+        assert ref.min_distance(q, world.collision.pairs) >= margin - TWO_SIDED_TOL
         assert tilt(frame_pose(panda, q, HAND_FRAME, task.cup.placement)[1]) <= task.tolerances.tilt
         assert world.feasibility_margin(q) >= 0
     # not a copy of the initial starts
@@ -202,14 +204,14 @@ def test_feasibility_margin_signs(task, world):
 
 
 def test_random_start_is_feasible_and_seeded(task, panda, world):
-    fcl = CollisionWorld(panda, task)
+    ref = CoalReference(panda, task)
     a = [world.random_start(np.random.default_rng(s)) for s in range(3)]
     b = world.random_start(np.random.default_rng(0))
     np.testing.assert_array_equal(a[0], b)
     assert not np.allclose(a[0], a[1])
     for q in a:
         assert np.all(q >= task.low) and np.all(q <= task.high)
-        assert fcl.is_collision_free(q, task.tolerances.collision_margin)
+        assert ref.min_distance(q, world.collision.pairs) >= task.tolerances.collision_margin - TWO_SIDED_TOL
         assert tilt(task.cup_pose(q)[1]) <= task.tolerances.tilt
         assert world.feasibility_margin(q) >= 0
 
@@ -237,9 +239,10 @@ def test_rollout_into_the_table_reports_collision(task, panda, world):
     below = solve_cup_ik(fk, np.array([0.3, 0.0, -0.05]), above, task.low, task.high).q
     assert world.feasibility_margin(above) > 0
     r = world.rollout(LinearTracker(below, task.dt), above)
-    assert not r.success and r.reason in ("collision", "tilted")
-    if r.reason == "collision":
-        assert r.collided and any("table" in pair for pair in r.info["contacts"])
+    # measured: the cup stays upright on the way down (max tilt 0.031 rad < 0.15) and hits the table
+    assert not r.success and r.reason == "collision" and r.collided
+    assert r.info["max_tilt"] <= task.tolerances.tilt
+    assert ["cup", "table"] in [list(pair) for pair in r.info["contacts"]]
 
 
 def test_rollout_failure_reasons_and_errors(task, world):
@@ -280,10 +283,7 @@ def test_rollouts_are_fast(task, world):
 
 
 def test_render_queries(world, tmp_path):
-    try:
-        mujoco.Renderer(scene_for(world.task), height=32, width=32).close()
-    except Exception as exc:  # pragma: no cover - depends on the machine's OpenGL
-        pytest.skip(f"offscreen rendering unavailable: {exc}")
+    # No skip: CI installs everything (MUJOCO_GL=egl), so a broken renderer must fail here.
     demos = [SimpleNamespace(start=q) for q in world.initial_starts()]
     learner = SimpleNamespace(world=world, demonstrations=demos, demonstrated_from=[world.held_out_starts()[0]])
     paths = render_queries({("active", 0): learner}, tmp_path)
