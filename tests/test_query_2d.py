@@ -7,7 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from models import BGMMPolicy
+from scipy.stats import multivariate_normal
+
+from models import BGMMPolicy, renyi2
 from planner.figures import grid
 from planner.query import QueryPlanner, QueryResult
 from robot.point2d.world import Point2DWorld
@@ -19,6 +21,31 @@ D = DEFAULTS["point2d"]
 #: The optimality checks evaluate the target on a 400 x 400 grid; they need a policy, not
 #: the kind's default size (20 components, ~5x the pairs and memory of 8).
 N_COMPONENTS = 8
+
+
+def _log_target_by_hand(pts, task, policy, beta):
+    """``log p̃`` in numpy (math.md §6): H2 of the epistemic conditional + β log N(x | uniform moments).
+
+    Shares no code with the CasADi target the planner optimises; 0.5 s for 160k points
+    (the CasADi point function mapped over them took ~80 s).
+    """
+    low, high = np.asarray(task.low, float), np.asarray(task.high, float)
+    h2 = np.concatenate([renyi2(policy.condition(c).moment_matched("epistemic"))
+                         for c in np.array_split(pts, max(1, len(pts) // 4000))])
+    prior = multivariate_normal((low + high) / 2, np.diag((high - low) ** 2 / 12)).logpdf(pts)
+    return h2 + beta * prior
+
+
+def _clearances_by_hand(pts, task):
+    """:func:`_clearance_by_hand` for many points at once (same formula, vectorised)."""
+    best = np.full(len(pts), np.inf)
+    for o in task.obstacles:
+        lo = np.asarray(o.center) - np.asarray(o.half_size)
+        hi = np.asarray(o.center) + np.asarray(o.half_size)
+        inside = np.all((pts > lo) & (pts < hi), axis=1)
+        depth = -np.min(np.minimum(pts - lo, hi - pts), axis=1)
+        best = np.minimum(best, np.where(inside, depth, np.linalg.norm(pts - np.clip(pts, lo, hi), axis=1)))
+    return best
 
 
 def _clearance_by_hand(x, task):
@@ -61,15 +88,26 @@ def test_every_query_is_feasible_by_an_independent_check(planned):
 
 
 def test_best_query_is_the_global_maximum_of_a_dense_grid(planned):
-    task, _, planner, result = planned
+    task, policy, planner, result = planned
+    beta = planner.target.terms[1].beta
+    (con,) = planner.solver.constraints
     _, _, pts = grid(task.low, task.high, 401)
-    free = np.array([_clearance_by_hand(p, task) >= task.query_margin for p in pts])
-    vals = planner.target.evaluate(pts)
-    grid_max = vals[free].max()
+    # the NLP keeps margin + bias of the smooth distance (see the local-maximum test below)
+    free = _clearances_by_hand(pts, task) >= task.query_margin + con.bias(con.tau, 2)
+    grid_max = _log_target_by_hand(pts[free], task, policy, beta).max()
     best = result.best
     assert best.status == "Solve_Succeeded"
-    # the grid step is 0.005: the optimum may lie between nodes (better) but never far below
-    assert best.log_target >= grid_max - 1e-2
+    x = np.array(best.x)
+    assert best.log_target == pytest.approx(_log_target_by_hand(x[None], task, policy, beta)[0], abs=1e-9)
+    # No feasible node scores higher than the best query, and the nodes come as close as the
+    # grid step h = 0.005 allows. Measured best - grid max: +3.0e-5 on reach2d (an interior
+    # optimum, |∇| = 4e-8: the curvature over h) and +2.9e-3 on the corridor (on the clearance
+    # constraint, |∇| = 0.65: 0.91 h |∇|). Bounds: >= 0 (slack 1e-9), and <= √2 h |∇| + 3e-4
+    # (factors 1.55 and 10 on the measured parts).
+    gap = best.log_target - grid_max
+    h = 0.005
+    assert gap >= -1e-9
+    assert gap <= np.sqrt(2) * h * np.linalg.norm(planner.target.gradient(x[None])) + 3e-4
     assert best.log_target == max(c.log_target for c in result.candidates)
 
 
@@ -86,7 +124,7 @@ def test_each_query_is_a_local_maximum_among_feasible_neighbours(planned):
     for q in result.candidates:
         x = np.array(q.x)
         ball = x + 0.02 * rng.uniform(-1, 1, (3000, 2))
-        ok = np.array([_clearance_by_hand(p, task) >= clearance for p in ball])
+        ok = _clearances_by_hand(ball, task) >= clearance
         ok &= np.all((ball >= task.low) & (ball <= task.high), axis=1)
         vals = planner.target.evaluate(ball[ok])
         assert vals.max() <= q.log_target + 1e-7
@@ -116,10 +154,10 @@ def test_q_fit_decreases_its_objective(planned):
 
 
 def test_q_fit_puts_a_weighted_component_near_the_grid_maximum(planned):
-    task, _, planner, result = planned
+    task, policy, planner, result = planned
     _, _, pts = grid(task.low, task.high, 201)
-    free = np.array([_clearance_by_hand(p, task) >= task.query_margin for p in pts])
-    vals = planner.target.evaluate(pts)
+    free = _clearances_by_hand(pts, task) >= task.query_margin
+    vals = _log_target_by_hand(pts, task, policy, planner.target.terms[1].beta)
     x_max = pts[free][np.argmax(vals[free])]
     # within two standard deviations (Mahalanobis) of a component holding >= 10 % of the mass
     diff = x_max - result.q.means
