@@ -60,6 +60,33 @@ class TestPredictive:
             exact = np.exp(pred.component_logpdf(xi)[:, j])
             assert np.all(np.abs(mc - exact) < 5 * se), (k, mc, exact, se)
 
+    def test_scale_factor_one_plus_beta_over_beta_at_low_beta(self):
+        """(1 + β)/β, pinned: one component fitted on 10 points (β = 11, factor 1.09).
+
+        Monte Carlo over the posterior as above, 100k draws, at the component's centre, where
+        the density is sharpest: measured |MC - exact| = 1.4 SE (relative SE 1.2e-3); bound
+        5 SE. Without the factor the error is 119 SE; asserted > 50 SE.
+        """
+        rng = np.random.default_rng(0)
+        X = rng.uniform(-1, 1, (10, 2))
+        U = np.sin(2 * X[:, :1]) + 0.5 * X[:, 1:] + 0.1 * rng.standard_normal((10, 1))
+        policy = BGMMPolicy(1, random_state=0).fit(X, U)
+        bgmm, pred = policy.bgmm_, policy.predictive_
+        nu, beta, m = bgmm.degrees_of_freedom_[0], bgmm.mean_precision_[0], bgmm.means_[0]
+        assert beta < 12
+        D, n = 3, 100_000
+        lam = stats.wishart(df=nu, scale=np.linalg.inv(nu * bgmm.covariances_[0])).rvs(size=n, random_state=rng)
+        L = np.linalg.cholesky(lam)
+        mu = m + np.linalg.solve(np.swapaxes(L, 1, 2), rng.standard_normal((n, D, 1)))[..., 0] / np.sqrt(beta)
+        y = np.einsum("nji,nj->ni", L, m - mu)
+        dens = np.exp(-0.5 * D * np.log(2 * np.pi) + np.sum(np.log(np.diagonal(L, axis1=1, axis2=2)), axis=1)
+                      - 0.5 * np.sum(y * y, axis=1))
+        mc, se = dens.mean(), dens.std() / np.sqrt(n)
+        exact = np.exp(pred.component_logpdf(m[None])[0, 0])
+        assert abs(mc - exact) < 5 * se
+        without = stats.multivariate_t(loc=m, shape=pred.scales[0] * beta / (1 + beta), df=pred.dofs[0]).pdf(m)
+        assert abs(mc - without) > 50 * se
+
     def test_dirichlet_distribution_prior_weights(self, smooth_data):
         p = BGMMPolicy(4, random_state=1, weight_concentration_prior_type="dirichlet_distribution").fit(*smooth_data)
         alpha = p.bgmm_.weight_concentration_[p.kept_components_]
@@ -180,6 +207,56 @@ class TestConditioning:
                 draws = stats.multivariate_t(loc=c.means[k], shape=scales[k], df=c.dofs[k]).rvs(n, random_state=k)
                 sq = (draws - c.means[k]) ** 2
                 assert abs(sq.mean() - mm.covariances[k, 0, 0]) < 5 * sq.std() / np.sqrt(n) + 1e-8 * scales[k, 0, 0]
+
+
+    def test_moment_matched_variance_equals_quadrature_at_low_dofs(self):
+        """ν_c/(ν_c − 2), pinned: Var[u | x] by quadrature of p(x, u) (scipy's t pdfs) against the GMM's.
+
+        Dofs ν' = 2.5 and 3 (ν_c = 3.5 and 4, factors 2.33 and 2): dropping the factor
+        changes the variance by 35-50 %. Measured: |relative error| <= 4.2e-15; the quadrature
+        is asked for rtol 1e-11, so the bound is 1e-9 (factor 100 on that).
+        """
+        from scipy import integrate
+
+        w = np.array([0.4, 0.6])
+        means = np.array([[0.0, 0.5], [1.0, -0.5]])
+        S = np.array([[[1.0, 0.6], [0.6, 0.8]], [[0.5, -0.2], [-0.2, 0.4]]])
+        nu = np.array([2.5, 3.0])
+        con = TMixtureConditioner(StudentTMixture(w, means, S, nu), 1)
+        comps = [stats.multivariate_t(loc=means[k], shape=S[k], df=nu[k]) for k in range(2)]
+
+        def moment(x, power):
+            f = lambda u: u**power * sum(w[k] * comps[k].pdf([x, u]) for k in range(2))  # noqa: E731
+            return integrate.quad(f, -np.inf, np.inf, epsabs=0, epsrel=1e-11, limit=500)[0]
+
+        for x in [-1.0, 0.4, 2.5]:
+            z = moment(x, 0)
+            mean = moment(x, 1) / z
+            var = moment(x, 2) / z - mean**2
+            mm = con.condition(np.array([x])).moment_matched("total")
+            got = mixture_cov(mm.weights, mm.means, np.asarray(mm.covariances))[0, 0]
+            assert abs(got / var - 1) < 1e-9, (x, got, var)
+
+    def test_moment_matched_factor_on_a_low_dof_fit(self):
+        """The same on a fitted policy with few data (ν_c = 14, factor 1.17: a 17 % effect).
+
+        Monte Carlo of t draws with the conditional's scale and dof: measured error 0.23 SE
+        (one SE = 0.36 % of the variance, 200k draws); bound 5 SE. Without the factor the
+        error is 40 SE; asserted > 20 SE, so the test cannot pass without it.
+        """
+        rng = np.random.default_rng(0)
+        X = rng.uniform(-1, 1, (10, 2))
+        U = np.sin(2 * X[:, :1]) + 0.5 * X[:, 1:] + 0.1 * rng.standard_normal((10, 1))
+        policy = BGMMPolicy(1, random_state=0).fit(X, U)
+        c = policy.condition(np.array([0.7, -1.5]))
+        assert c.dofs[0] < 15
+        mm = c.moment_matched("total")
+        n = 200_000
+        draws = stats.multivariate_t(loc=c.means[0], shape=c.scales[0], df=c.dofs[0]).rvs(n, random_state=1)
+        sq = (draws - c.means[0]) ** 2
+        se = sq.std() / np.sqrt(n)
+        assert abs(sq.mean() - mm.covariances[0, 0, 0]) < 5 * se
+        assert abs(sq.mean() - c.scales[0, 0, 0]) > 20 * se  # without ν/(ν-2)
 
 
 # --------------------------------------------------------------------------- Gaussian limit vs gmr

@@ -14,6 +14,8 @@ from planner.multistart import MultiStartSolver
 from planner.target import Target
 from planner.terms import ExpressionTerm, InformationDensity, RegionPrior
 
+from _finite_differences import second_differences
+
 
 @pytest.fixture(scope="module")
 def policy_xu():
@@ -248,17 +250,6 @@ def test_bad_parallel_and_repair_options_are_named():
         MultiStartSolver(Target(target_terms, dim=2), [], [-1, -1], [1, 1], repair_steps=2.5)
 
 
-def _second_differences(f, x, h):
-    """Central second differences of a scalar ``f`` at ``x``: ``(D, D)``."""
-    d = len(x)
-    E = h * np.eye(d)
-    H = np.empty((d, d))
-    for i in range(d):
-        for j in range(d):
-            H[i, j] = (f(x + E[i] + E[j]) - f(x + E[i] - E[j]) - f(x - E[i] + E[j]) + f(x - E[i] - E[j])) / (4 * h * h)
-    return H
-
-
 def test_query_hess_lag_equals_second_differences_of_the_values(policy_xu):
     """IPOPT's ``hess_lag`` of the query NLP against finite differences of values checked elsewhere.
 
@@ -286,6 +277,6 @@ def test_query_hess_lag_equals_second_differences_of_the_values(policy_xu):
 
         ours = np.asarray(ca.densify(hess_lag(x0, p, lam_f, lam_g)))
         ours = np.triu(ours) + np.triu(ours, 1).T
-        ref = _second_differences(lagrangian, x0, 1e-4)
+        ref = second_differences(lagrangian, x0, 1e-4)
         worst = max(worst, np.max(np.abs(ours - ref)) / np.max(np.abs(ref)))
     assert worst <= 3e-6, worst

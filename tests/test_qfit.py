@@ -1,8 +1,9 @@
 """Reverse-KL GMM fit (planner/qfit.py, math.md §7), checked by brute force.
 
 Every reference number is computed independently in numpy/scipy: dense grids
-for the modes, a numpy Monte Carlo evaluation of the objective with the same
-draws, a scipy minimisation of that numpy objective.
+for the modes and the entropy, a numpy Monte Carlo evaluation of the objective with
+the same draws, a scipy minimisation of that numpy objective, and second differences
+of that numpy objective for IPOPT's Hessian.
 """
 
 from __future__ import annotations
@@ -16,10 +17,11 @@ from scipy.optimize import minimize
 from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 
-from models.entropy import renyi2
 from models.errors import InvalidInputError, SolverError
 from models.mixtures import GaussianMixture
 from planner.qfit import QFitResult, ReverseKLFit
+
+from _finite_differences import second_differences
 
 # -- a known 2-D target: log p̃ = log(0.6 N(m1, S1) + 0.4 N(m2, S2)) + C -------
 W_T = np.array([0.6, 0.4])
@@ -131,7 +133,13 @@ def test_kl_equals_numpy_monte_carlo_with_same_draws(gmm_fitter, gmm_result):
 
 
 def test_entropy_and_json(gmm_result):
-    assert gmm_result.entropy == pytest.approx(renyi2(gmm_result.q))
+    # H2 = -log ∫ q² by a dense grid (spacing 0.02, far below every component's width)
+    a = np.linspace(-6, 6, 601)
+    pts = np.stack(np.meshgrid(a, a, indexing="ij"), -1).reshape(-1, 2)
+    h2_grid = -np.log(np.sum(np.exp(2 * gmm_result.q.logpdf(pts))) * (a[1] - a[0]) ** 2)
+    # measured: 8e-14 (narrowest component std 0.056 = 2.8 grid steps); bound 1e-10, the
+    # float round-off floor of the 360k-term sum with a factor ~10
+    assert gmm_result.entropy == pytest.approx(h2_grid, abs=1e-10)
     d = json.loads(json.dumps(gmm_result.to_dict()))
     assert np.allclose(d["q"]["means"], gmm_result.q.means)
     assert d["kl_history"] == list(gmm_result.kl_history)
@@ -304,25 +312,38 @@ def test_invalid_number_raises_solver_error():
         fitter.fit(None, init=init)
 
 
-def test_chain_rule_hessian_equals_the_direct_hessian_of_the_kl():
-    """IPOPT's ``hess_lag`` (Taylor surrogate, math in ``_chain_rule_hessian``) vs CasADi's own Hessian."""
+def test_chain_rule_hessian_equals_second_differences_of_the_numpy_kl():
+    """IPOPT's ``hess_lag`` (Taylor surrogate, math in ``_chain_rule_hessian``) vs finite differences.
+
+    The reference is the numpy objective (``_numpy_kl`` with the fitter's draws and a numpy
+    copy of the target), differenced twice in the packed parameters ``w``; only the packing
+    (``Layout.mixture``) is shared. Measured: relative error 1.6e-7 (h = 1e-4); bound 1e-6
+    (factor 6.4; a wrong second-order term is O(1) off).
+    """
     x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 2)
     # A non-quadratic target with parameters, so every second-order term of the chain rule matters.
     f = ca.Function("wavy", [x, p], [-ca.sumsqr(x - p) + ca.sin(3 * x[0]) * ca.cos(2 * x[1]) + 0.3 * x[0] ** 3])
     fitter = ReverseKLFit(f, 2, n_components=3, n_draws=6, seed=2, bounds=BOX)
     assert fitter.chain_rule_hessian
     hess_lag = fitter._solver.get_function("nlp_hess_l")
-    ws = ca.SX.sym("w", fitter._layout.n_w)
-    ps = ca.SX.sym("p", 2)
-    direct = ca.Function("direct", [ws, ps], [ca.hessian(fitter._kl_fn(ws, ps), ws)[0]])
     rng = np.random.default_rng(0)
-    for _ in range(3):
+    worst = 0.0
+    for _ in range(2):
         w = rng.normal(scale=0.5, size=fitter._layout.n_w)
         pv = rng.normal(size=2)
         lam_f = rng.uniform(0.5, 2.0)
-        ours = np.triu(np.asarray(ca.densify(hess_lag(w, pv, lam_f, np.zeros(0)))))
-        ref = lam_f * np.triu(np.asarray(direct(w, pv)))
-        assert np.allclose(ours, ref, rtol=1e-10, atol=1e-10 * np.max(np.abs(ref)))
+
+        def wavy(X, pv=pv):
+            return -np.sum((X - pv) ** 2, axis=-1) + np.sin(3 * X[..., 0]) * np.cos(2 * X[..., 1]) + 0.3 * X[..., 0] ** 3
+
+        def kl(v, wavy=wavy):
+            return _numpy_kl(fitter._layout.mixture(v), fitter.draws, wavy)
+
+        ours = np.asarray(ca.densify(hess_lag(w, pv, lam_f, np.zeros(0))))
+        ours = np.triu(ours) + np.triu(ours, 1).T
+        ref = lam_f * second_differences(kl, w, 1e-4)
+        worst = max(worst, np.max(np.abs(ours - ref)) / np.max(np.abs(ref)))
+    assert worst <= 1e-6, worst
 
 
 def test_target_with_a_callback_keeps_casadis_own_derivatives():
