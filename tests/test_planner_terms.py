@@ -108,6 +108,32 @@ def _exact_box_sdf(X, c, h):
     return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
 
 
+def _smooth_box_by_hand(X, c, h, tau):
+    """The docstring's formula of ``smooth_box_distance`` in numpy (scipy's logsumexp)."""
+    from scipy.special import logsumexp
+
+    def softplus(z):
+        return tau * np.logaddexp(0.0, z / tau)
+
+    q = np.sqrt((X - c) ** 2 + tau**2) - h
+    outside = np.sqrt(np.sum(softplus(q) ** 2, axis=1) + tau**2)
+    return outside - softplus(-tau * logsumexp(q / tau, axis=1))
+
+
+def test_smooth_box_distance_is_its_documented_formula():
+    """Within the bias band other smooth distances would do too; this pins the documented one."""
+    tau = 1e-3
+    c, h = np.array([0.2, -0.1]), np.array([0.3, 0.15])
+    con = BoxClearance([c], [h], tau=tau)
+    x = ca.MX.sym("x", 2)
+    f = ca.Function("d", [x], [con.rows(x).g])
+    rng = np.random.default_rng(3)
+    X = np.vstack([rng.uniform(-1, 1, (2000, 2)), c + h * rng.choice([-1, 1], (500, 2)) + 5 * tau * rng.normal(size=(500, 2))])
+    smooth = np.asarray(f.map(len(X))(X.T)).ravel()
+    # measured: 2.2e-16 at most (round-off); bound 1e-12
+    np.testing.assert_allclose(smooth, _smooth_box_by_hand(X, c, h, tau), rtol=0, atol=1e-12)
+
+
 def test_smooth_box_distance_and_the_nlp_bound_against_the_exact_distance():
     """The smooth distance vs the exact one (written here) on a dense grid.
 
