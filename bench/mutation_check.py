@@ -5,7 +5,7 @@ factor, a flipped sign, a scaled constant, a biased distance) in a temporary cop
 tree, runs the tests that should see it, and records whether they fail. A mutant that passes them all
 survives: the tests cannot tell that formula from the right one.
 
-    python bench/mutation_check.py                 # every mutant (~12 min on 2 cores)
+    python bench/mutation_check.py                 # every mutant (11 min on 2 cores, shared)
     python bench/mutation_check.py --only box_bias_x5,hess_sign
     python bench/mutation_check.py --list
 
