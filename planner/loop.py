@@ -45,7 +45,9 @@ class World(Protocol):
 
     def initial_starts(self) -> np.ndarray: ...
 
-    def demonstrate(self, start): ...
+    def demonstrate(self, start):
+        """A demonstration from ``start``, in the robot's own coordinates."""
+        ...
 
     def random_start(self, rng: np.random.Generator) -> np.ndarray: ...
 
@@ -53,6 +55,8 @@ class World(Protocol):
 
     def success_rate(self, policy) -> float: ...
 
+    # optional: ``to_policy_space(demonstration) -> Demonstration``, the demonstration in the
+    # coordinates the policy learns in (e.g. the Panda's cup pose), identity when absent;
     # optional: ``planning_model() -> PlanningModel | None``, the task's own model of a
     # rollout (``planner.strategies.PlanningModel``) for rollout-aware strategies and the monitor
 
@@ -241,8 +245,10 @@ class ActiveLearner:
         return self._planner
 
     def _data(self) -> tuple[np.ndarray, np.ndarray]:
-        return (np.concatenate([d.states for d in self.demonstrations]),
-                np.concatenate([d.actions for d in self.demonstrations]))
+        """The demonstrations as the policy learns them (the world's optional ``to_policy_space``)."""
+        convert = getattr(self.world, "to_policy_space", None)
+        demos = [convert(d) for d in self.demonstrations] if callable(convert) else self.demonstrations
+        return np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
 
     def _fit(self) -> None:
         """Refit the BGMM and the executed policy's tracker.
@@ -257,10 +263,12 @@ class ActiveLearner:
         self.policy.fit(states, actions)
         calibrated = CalibratedTracker(self._base_tracker).fit(states, actions)
         choice = "calibrated" if self.stabilizer in ("auto", "calibrated") else "fixed"
+        self._monitor_rate = None
         if self.stabilizer == "auto" and self.model is not None:
             rates = {name: float(np.mean(self.model.simulate(ProductOfExperts(self.policy, tracker), self.monitor).success))
                      for name, tracker in (("calibrated", calibrated), ("fixed", self._base_tracker))}
             choice = "fixed" if rates["fixed"] > rates["calibrated"] else "calibrated"
+            self._monitor_rate = rates[choice]  # the monitor of this fit: the same policy from the same starts
         self.stabilizer_used = choice
         self.tracker = calibrated if choice == "calibrated" else self._base_tracker
 
@@ -275,6 +283,8 @@ class ActiveLearner:
         """The monitor: predicted success from the fixed region-prior starts (``None`` without a model)."""
         if self.model is None:
             return None
+        if getattr(self, "_monitor_rate", None) is not None:
+            return self._monitor_rate
         return float(np.mean(self.model.simulate(self.poe, self.monitor).success))
 
     def plan(self) -> QueryResult:

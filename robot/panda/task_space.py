@@ -138,6 +138,10 @@ class TaskSpacePolicy:
         return pinv @ target + null @ (self.posture_gain * (self.posture - q))
 
     def _commands(self, Q, V) -> np.ndarray:
+        V = np.asarray(V, dtype=float)
+        if V.shape != (len(Q), self.features.dim):
+            raise InvalidInputError(
+                f"the task-space policy must return ({len(Q)}, {self.features.dim}) cup-pose velocities, got {V.shape}")
         return np.array([self.joint_velocity(q, v) for q, v in zip(Q, V)]).reshape(len(Q), self.features.nq)
 
     def predict(self, Q) -> np.ndarray:

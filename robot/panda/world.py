@@ -62,8 +62,8 @@ class PandaWorld:
     """Everything the loop needs from the simulated Panda world (a :class:`planner.loop.World`).
 
     With ``task.policy_space == "task"`` the loop learns ``p(v | φ)`` on the cup
-    pose (:mod:`robot.panda.task_space`): :meth:`demonstrate` returns the
-    demonstration in features, :meth:`stabilizer` tracks the target pose, and
+    pose (:mod:`robot.panda.task_space`): :meth:`to_policy_space` maps a
+    (joint-space) demonstration to features, :meth:`stabilizer` tracks the target pose, and
     :meth:`executable` wraps a learned policy in the IK layer for the rollouts.
     Starts (random, held-out) and queries are joint configurations in both spaces.
 
@@ -98,9 +98,12 @@ class PandaWorld:
         return np.asarray(self.task.starts)
 
     def demonstrate(self, start) -> Demonstration:
-        """The teacher's demonstration from ``start``, in the task's policy space."""
-        demo = self.teacher.demonstrate(np.asarray(start, dtype=float))
-        return to_task_space(demo, self.features) if self.policy_space == "task" else demo
+        """The teacher's demonstration from ``start``, in joint space (the robot's own recording)."""
+        return self.teacher.demonstrate(np.asarray(start, dtype=float))
+
+    def to_policy_space(self, demonstration: Demonstration) -> Demonstration:
+        """A joint-space demonstration as the policy learns it: itself, or in cup-pose features (task space)."""
+        return to_task_space(demonstration, self.features) if self.policy_space == "task" else demonstration
 
     def goal_state(self) -> np.ndarray:
         """The goal in the policy's state: the goal configuration, or the target cup pose."""

@@ -66,7 +66,7 @@ def test_upright_term_matches_pinocchio_tilt_and_finite_differences(world):
 
 @pytest.fixture(scope="module")
 def planned(world):
-    demos = [world.demonstrate(s) for s in world.initial_starts()]
+    demos = [world.to_policy_space(world.demonstrate(s)) for s in world.initial_starts()]  # the task's policy space
     policy = BGMMPolicy(D["n_components"], random_state=0).fit(
         np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
     )

@@ -155,3 +155,25 @@ def test_task_round_trips_with_the_new_sections(roi_task):
     again = task_from_dict(task.to_dict(), "again")
     assert again.to_dict() == task.to_dict()
     assert again.policy_space == "task" and again.region_of_interest.n_boxes == 2
+
+
+def test_world_rolls_a_task_space_policy_out_through_the_ik_layer(task):
+    from models.errors import InvalidInputError
+    from robot.panda.world import PandaWorld
+
+    assert task.policy_space == "task"  # the built-in task's default
+    world = PandaWorld(task)
+
+    class Constant:
+        def __init__(self, u):
+            self.u = np.asarray(u, float)
+
+        def predict(self, X):
+            return np.tile(self.u, (len(X), 1))
+
+    start = task.starts[0]
+    r = world.rollout(Constant(np.zeros(4)), start, max_time=0.5)  # hold the cup still: a timeout, upright
+    assert r.reason == "timeout" and r.info["max_tilt"] < 0.1 * task.tolerances.tilt
+    assert np.abs(r.states[-1] - start).max() < 0.05  # only the null-space posture pull moves the arm
+    with pytest.raises(InvalidInputError, match=r"\(1, 4\) cup-pose velocities, got \(1, 7\)"):
+        world.rollout(Constant(np.zeros(7)), start)

@@ -20,7 +20,7 @@ from robot.panda.kinematics import frame_pose, solve_cup_ik, symbolic_fk, tilt  
 from robot.panda.model import HAND_FRAME, load_panda  # noqa: E402
 from robot.panda.rollout import rollout, scene_for, success_rate  # noqa: E402
 from robot.panda.scene import build_scene, contacts, set_configuration  # noqa: E402
-from robot.panda.teacher import choose_side, pre_insertion_point  # noqa: E402
+from robot.panda.teacher import choose_side, goal_configuration, pre_insertion_point  # noqa: E402
 from robot.panda.world import PandaWorld, render_queries  # noqa: E402
 
 from _panda_reference import TWO_SIDED_TOL, CoalReference  # noqa: E402
@@ -222,10 +222,15 @@ def test_random_start_is_feasible_and_seeded(task, panda, world):
 
 
 def test_tracker_rollout_from_the_goal_succeeds(task, world):
-    tracker = world.stabilizer()
+    tracker = world.stabilizer()  # in the task's policy space (the cup pose here)
     assert isinstance(tracker, LinearTracker)
-    np.testing.assert_allclose(task.cup_pose(tracker.goal)[0], task.target.position, atol=task.tolerances.position)
-    r = world.rollout(tracker, tracker.goal)
+    goal_q = goal_configuration(task)
+    np.testing.assert_allclose(task.cup_pose(goal_q)[0], task.target.position, atol=task.tolerances.position)
+    if task.policy_space == "task":
+        np.testing.assert_array_equal(tracker.goal, np.r_[task.target.position, task.target.yaw])
+    else:
+        np.testing.assert_array_equal(tracker.goal, goal_q)
+    r = world.rollout(tracker, goal_q)
     assert r.success and r.reached and not r.collided and r.reason == ""
     # from the start of the straight insertion, the tracker pulls the cup in upright
     entry = world.teacher.insertion("-y")[0][0]
@@ -240,7 +245,7 @@ def test_rollout_into_the_table_reports_collision(task, panda, world):
     above = solve_cup_ik(fk, np.array([0.3, 0.0, 0.15]), task.starts[6], task.low, task.high).q
     below = solve_cup_ik(fk, np.array([0.3, 0.0, -0.05]), above, task.low, task.high).q
     assert world.feasibility_margin(above) > 0
-    r = world.rollout(LinearTracker(below, task.dt), above)
+    r = rollout(task, LinearTracker(below, task.dt), above, world=world.collision)  # a joint-space policy
     # measured: the cup stays upright on the way down (max tilt 0.031 rad < 0.15) and hits the table
     assert not r.success and r.reason == "collision" and r.collided
     assert r.info["max_tilt"] <= task.tolerances.tilt
@@ -259,11 +264,12 @@ def test_rollout_failure_reasons_and_errors(task, world):
             return self.predict(X) + 0.01 * rng.standard_normal(X.shape)
 
     start = task.starts[0]
-    r = world.rollout(Constant(np.zeros(7)), start, max_time=0.5)
+    r = rollout(task, Constant(np.zeros(7)), start, max_time=0.5, world=world.collision)
     assert r.reason == "timeout" and len(r.actions) == 10
-    r = world.rollout(Constant([np.nan] * 7), start)
+    r = rollout(task, Constant([np.nan] * 7), start, world=world.collision)
     assert r.reason == "invalid action" and len(r.actions) == 0
-    r = world.rollout(Constant([0, 0, 0, 0, 0, 0, 50.0]), start, mode="sample", rng=np.random.default_rng(0))
+    r = rollout(task, Constant([0, 0, 0, 0, 0, 0, 50.0]), start, mode="sample", rng=np.random.default_rng(0),
+                world=world.collision)
     assert r.reason == "tilted" and np.all(np.abs(r.actions) <= load_panda().velocity_limit + 1e-12)
     with pytest.raises(InfeasibleError, match="outside its limits"):
         rollout(task, Constant(np.zeros(7)), np.full(7, 5.0))
