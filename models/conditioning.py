@@ -203,7 +203,14 @@ class TMixtureConditioner:
         logw = np.log1p(delta2 / self.joint_dofs[:, None])
         logw *= -self._gate_power[:, None]
         logw += self._log_gate0[:, None]  # log π_k + log St(x | m^i_k, S^ii_k, ν'_k)
-        w = np.exp(logw - logsumexp(logw, axis=0, keepdims=True))
+        with np.errstate(over="ignore", invalid="ignore"):
+            w = np.exp(logw - logsumexp(logw, axis=0, keepdims=True))
+        bad = ~(np.all(np.isfinite(w), axis=0) & np.all(np.isfinite(means), axis=(0, 1)) & np.all(np.isfinite(delta2), axis=0))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InvalidInputError(
+                f"x = {X[i].tolist()} is so far from the data that the conditional overflows "
+                f"(squared Mahalanobis distance not finite in double precision)")
         w, means, delta2 = w.T, means.transpose(2, 0, 1), delta2.T  # (B, K), (B, K, Du), (B, K)
         if not batched:
             w, means, delta2 = w[0], means[0], delta2[0]

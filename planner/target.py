@@ -36,6 +36,12 @@ class Target:
                 raise InvalidInputError(f"every term must be a planner.terms.Term, got {type(t).__name__}")
         self.terms = tuple(terms)
         self.dim = int(dim)
+        for t in self.terms:
+            need = t.input_dim
+            if need is not None and need != self.dim:
+                raise InvalidInputError(
+                    f"term {t.name!r} is defined on {need}-dimensional points, but the query has {self.dim} "
+                    f"(do the bounds match the policy's state dimension?)")
         sizes = [t.n_params for t in self.terms]
         self._offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         x = ca.SX.sym("x", self.dim)

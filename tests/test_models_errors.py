@@ -228,3 +228,13 @@ class TestTrackerInput:
             LinearTracker([np.nan], 0.1)
         with pytest.raises(InvalidInputError, match="x must have 2 columns"):
             LinearTracker([0.0, 0.0], 0.1).mean(np.zeros((1, 3)))
+
+
+def test_condition_far_beyond_double_precision_is_a_clear_error(data):
+    X, U = data
+    policy = BGMMPolicy(3, random_state=0).fit(X, U)
+    assert np.all(np.isfinite(policy.predict(np.array([[1e10, -1e10]]))))  # far, but representable
+    with pytest.raises(InvalidInputError, match=r"so far from the data that the conditional overflows"):
+        policy.predict(np.array([[1e300, 0.0]]))
+    with pytest.raises(InvalidInputError, match=r"x = \[0.0, 1e\+300\]"):
+        policy.condition(np.array([[0.0, 0.0], [0.0, 1e300]]))  # the offending row is named

@@ -355,3 +355,14 @@ def test_query_hess_lag_equals_second_differences_of_the_values(policy_xu):
         ref = second_differences(lagrangian, x0, 1e-4)
         worst = max(worst, np.max(np.abs(ours - ref)) / np.max(np.abs(ref)))
     assert worst <= 3e-6, worst
+
+
+def test_bounds_of_another_dimension_than_the_policy_are_refused():
+    from planner import QueryPlanner
+
+    rng = np.random.default_rng(0)
+    policy = BGMMPolicy(3, random_state=0).fit(rng.normal(size=(80, 2)), rng.normal(size=(80, 2)))
+    with pytest.raises(InvalidInputError, match="'information_density' is defined on 2-dimensional points, but the query has 3"):
+        QueryPlanner([InformationDensity(policy)], [], [-1, -1, -1], [1, 1, 1])
+    with pytest.raises(InvalidInputError, match="'region_prior' is defined on 2-dimensional points"):
+        Target([RegionPrior([-1, -1], [1, 1])], dim=3)

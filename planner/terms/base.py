@@ -27,6 +27,11 @@ class Term(ABC):
     name: str = "term"
 
     @property
+    def input_dim(self) -> int | None:
+        """The dimension of the points this term is defined on (``None``: any)."""
+        return None
+
+    @property
     def n_params(self) -> int:
         """Length of the parameter vector this term reads."""
         return 0

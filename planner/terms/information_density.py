@@ -76,6 +76,10 @@ class InformationDensity(Term):
         self._blocks = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
 
     @property
+    def input_dim(self) -> int:
+        return self.dx
+
+    @property
     def n_params(self) -> int:
         return int(self._blocks[-1])
 

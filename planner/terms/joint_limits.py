@@ -67,6 +67,10 @@ class JointLimits(Term):
             raise InvalidInputError(f"sigma must be positive, got {sigma}")
         self.lower, self.upper, self.sigma, self.weight = lo, hi, float(sigma), float(weight)
 
+    @property
+    def input_dim(self) -> int:
+        return int(np.size(self.lower))
+
     def expression(self, x, p):
         lo, hi = ca.DM(self.lower), ca.DM(self.upper)
         z_lo = (x - lo) / self.sigma

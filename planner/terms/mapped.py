@@ -36,8 +36,16 @@ class MappedTerm(Term):
         self.feature_map = feature_map
         self.n_inputs = int(feature_map.size1_in(0))
         self.n_features = int(feature_map.size1_out(0))
+        if term.input_dim is not None and term.input_dim != self.n_features:
+            raise InvalidInputError(
+                f"term {term.name!r} is defined on {term.input_dim}-dimensional points, "
+                f"the feature map gives {self.n_features}")
         self.name = name or f"{term.name}@features"
         self._maps: dict[int, ca.Function] = {}
+
+    @property
+    def input_dim(self) -> int:
+        return self.n_inputs
 
     @property
     def n_params(self) -> int:

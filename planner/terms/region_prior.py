@@ -52,6 +52,10 @@ class RegionPrior(Term):
         self.beta = float(beta)
 
     @property
+    def input_dim(self) -> int:
+        return int(self.means.shape[1])
+
+    @property
     def mean(self) -> np.ndarray:
         """The first box's mean (the only one for a single box)."""
         return self.means[0]
