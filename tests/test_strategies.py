@@ -176,3 +176,26 @@ def test_coverage_falls_back_to_exploration_when_nothing_is_predicted_to_fail():
     assert res.info["fallback"] == "farthest from the demonstrations" and res.info["predicted_success"] == 1.0
     assert np.linalg.norm(res.queries[0]) > 1.2  # the far corner from the demonstrated origin
     assert np.linalg.norm(res.queries[1] - res.queries[0]) > 0.5
+
+
+@pytest.mark.parametrize("layout", ["reach2d", "reach2d_maze"])
+def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
+    """``auto`` = the better of calibrated and fixed by predicted success from the monitor starts."""
+    from models import ProductOfExperts
+    from models.poe import CalibratedTracker
+
+    task = load_task(layout)
+    learner = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, monitor_q=False)
+    states, actions = learner._data()
+    base = learner.world.stabilizer()
+    rates = {name: float(np.mean(learner.model.simulate(ProductOfExperts(learner.policy, tracker), learner.monitor).success))
+             for name, tracker in (("calibrated", CalibratedTracker(base).fit(states, actions)), ("fixed", base))}
+    best = "fixed" if rates["fixed"] > rates["calibrated"] else "calibrated"
+    assert learner.stabilizer_used == best
+    assert learner.predicted_success() == pytest.approx(rates[best], abs=0.0)  # the monitor is the chosen one
+    rec = learner.round(0, demonstrate=False)
+    assert rec.stabilizer == best and rec.predicted_success == rates[best]
+    for fixed_choice in ("calibrated", "fixed"):
+        other = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, monitor_q=False, stabilizer=fixed_choice)
+        assert other.stabilizer_used == fixed_choice
+        assert other.predicted_success() == pytest.approx(rates[fixed_choice], abs=0.0)
