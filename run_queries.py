@@ -60,7 +60,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--iterations", type=int, default=0, help="rounds of query -> demonstration -> refit (default 0: plan only)")
     p.add_argument("--strategy", default=None,
                    help="query strategy, or several separated by commas: paper, random, coverage, rollout_uncertainty; "
-                        "'both' = the default and random (default: coverage where the task has a planning model, else paper)")
+                        "'both' = the default and random (default: rollout_uncertainty where the task has a planning model, "
+                        "else random; 'both' is then random and paper)")
     p.add_argument("--batch", type=int, default=1, help="demonstrations per round (default 1)")
     p.add_argument("--until", action="store_true",
                    help="end a run early at the first round whose stopping rule holds (predicted success >= --stop-at)")
@@ -107,7 +108,8 @@ def _print_round_table(runs: list[dict], file=None) -> None:
 
 
 def _strategies(spec: str | None, world) -> tuple[str, ...]:
-    """The strategy names of ``--strategy`` (``both``: the default and random), validated (``world``: its class)."""
+    """The strategy names of ``--strategy`` (``both``: the default and random, or random and the
+    paper's rule where random is the default), validated (``world``: its class)."""
     from planner.loop import STRATEGY_ALIASES, default_strategy
     from planner.strategies import STRATEGIES
 
@@ -117,7 +119,8 @@ def _strategies(spec: str | None, world) -> tuple[str, ...]:
     names = [n.strip() for n in spec.split(",") if n.strip()]
     out: list[str] = []
     for n in names:
-        for name in ((default, "random") if n == "both" else (STRATEGY_ALIASES.get(n, n),)):
+        both = (default, "random") if default != "random" else ("random", "paper")
+        for name in (both if n == "both" else (STRATEGY_ALIASES.get(n, n),)):
             if name not in STRATEGIES:
                 raise ValueError(f"--strategy: unknown strategy {n!r}; known: {', '.join(sorted(STRATEGIES))}, both")
             if name not in out:

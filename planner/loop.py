@@ -61,10 +61,17 @@ class World(Protocol):
     # rollout (``planner.strategies.PlanningModel``) for rollout-aware strategies and the monitor
 
 
+#: The default of a world without a planning model (measured on the Panda, README: the
+#: paper's rule fell from 0.36 / 0.38 to 0.04 / 0.06 held-out success over 5 rounds, random
+#: stayed at 0.44 / 0.28).
+DEFAULT_WITHOUT_MODEL = "random"
+
+
 def default_strategy(world) -> str:
-    """:data:`planner.strategies.DEFAULT_STRATEGY` where the world (or its class) has a planning model, else ``paper``."""
+    """:data:`planner.strategies.DEFAULT_STRATEGY` where the world (or its class) has a planning model,
+    else :data:`DEFAULT_WITHOUT_MODEL`."""
     has_model = callable(getattr(world, "planning_model", None))
-    return DEFAULT_STRATEGY if has_model or not STRATEGIES[DEFAULT_STRATEGY].needs_model else "paper"
+    return DEFAULT_STRATEGY if has_model or not STRATEGIES[DEFAULT_STRATEGY].needs_model else DEFAULT_WITHOUT_MODEL
 
 
 @dataclass(frozen=True)

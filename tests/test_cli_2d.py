@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import run_queries
+from planner.strategies import DEFAULT_STRATEGY
 from planner.loop import ActiveLearner
 from robot.point2d.world import Point2DWorld
 from robot.tasks import load_task
@@ -29,8 +30,8 @@ def test_two_round_loop_writes_a_consistent_history_for_both_strategies(two_roun
     status, out = two_rounds
     assert status == 0
     history = json.loads((out / "history.json").read_text())
-    assert {r["strategy"] for r in history} == {"coverage", "random"}  # "both": the default and random
-    for strategy in ("coverage", "random"):
+    assert {r["strategy"] for r in history} == {DEFAULT_STRATEGY, "random"}  # "both": the default and random
+    for strategy in (DEFAULT_STRATEGY, "random"):
         rows = [r for r in history if r["strategy"] == strategy]
         assert [r["iteration"] for r in rows] == [0, 1, 2]
         assert [r["n_demos"] for r in rows] == [2, 3, 4]
@@ -55,7 +56,7 @@ def test_queried_points_are_feasible_and_different_between_strategies(two_rounds
     for r in history:
         if r["query"] is not None:
             assert task.is_free(np.array(r["query"]), task.query_margin)
-    act = [r["query"] for r in history if r["strategy"] == "coverage" and r["query"]]
+    act = [r["query"] for r in history if r["strategy"] == DEFAULT_STRATEGY and r["query"]]
     rnd = [r["query"] for r in history if r["strategy"] == "random" and r["query"]]
     assert act != rnd
 

@@ -15,13 +15,13 @@ import time
 import tomllib
 from pathlib import Path
 
-import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import run_queries
-from models.errors import ActiveBGMMError, TaskError
+from models.errors import TaskError
+from planner.strategies import DEFAULT_STRATEGY
 from robot.tasks import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -121,7 +121,7 @@ def test_teaching_workflow_on_the_command_line(tmp_path):
     (demos / "1.npz").write_bytes(npz_bytes(d1.states, d1.actions))
     s = tmp_path / "s"
     p = cli("session", "create", s, "--task", "reach2d", "--demos", demos, "--n-components", "8", "--q-components", "3")
-    assert p.returncode == 0 and "2 demonstrations, strategy coverage" in p.stdout, p.stderr
+    assert p.returncode == 0 and f"2 demonstrations, strategy {DEFAULT_STRATEGY}" in p.stdout, p.stderr
     p = cli("session", "next", s, "-k", "2", "--json", tmp_path / "q.json", "--no-figure", "--jobs", "1")
     assert p.returncode == 0 and "demonstrate next from" in p.stdout and "predicted success" in p.stdout, p.stderr
     q = json.loads((tmp_path / "q.json").read_text())

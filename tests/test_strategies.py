@@ -138,7 +138,7 @@ def test_a_strategy_that_needs_a_model_is_refused_without_one():
         ActiveLearner(NoModel(task), strategy="coverage")
     from planner.loop import default_strategy
 
-    assert default_strategy(NoModel(task)) == "paper" and default_strategy(Point2DWorld(task)) == "coverage"
+    assert default_strategy(NoModel(task)) == "random" and default_strategy(Point2DWorld(task)) == "rollout_uncertainty"
 
 
 def test_batch_demonstrates_k_distinct_queries_per_round():
@@ -199,3 +199,19 @@ def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
         other = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, monitor_q=False, stabilizer=fixed_choice)
         assert other.stabilizer_used == fixed_choice
         assert other.predicted_success() == pytest.approx(rates[fixed_choice], abs=0.0)
+
+
+def test_rollout_uncertainty_batch_is_spread_and_its_first_pick_unchanged():
+    task = load_task("reach2d")
+    learner = ActiveLearner(Point2DWorld(task), strategy="rollout_uncertainty", seed=0, monitor_q=False)
+    ctx = learner.context(None)
+    rng_state = learner.rng.bit_generator.state
+    one = learner.strategy.query(ctx, k=1)
+    learner.rng.bit_generator.state = rng_state  # the same candidates again
+    three = learner.strategy.query(ctx, k=3)
+    np.testing.assert_array_equal(one.queries[0], three.queries[0])
+    X = (three.queries[:3] - task.low) / (task.high - task.low)
+    gaps = [np.linalg.norm(X[i] - X[j]) for i in range(3) for j in range(i)]
+    assert min(gaps) >= learner.strategy.radius
+    with pytest.raises(InvalidInputError, match="radius"):
+        make_strategy("rollout_uncertainty", radius=-1.0)

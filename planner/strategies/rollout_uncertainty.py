@@ -9,7 +9,11 @@ candidates; a start predicted to fail scores
 
 the largest epistemic quadratic Rényi entropy along its predicted path
 :math:`x_0 = c, x_1, \dots`; starts predicted to succeed score nothing.
-Measured beside :mod:`.coverage` in the learning-curve benchmark.
+A batch of :math:`k` is taken greedily in score order, skipping starts within
+``radius`` (in units of the region's extent) of an earlier pick, so that the
+batch does not ask :math:`k` times for the same neighbourhood; the fallbacks
+follow in plain score order. The default strategy where the task has a
+planning model (learning-curve benchmark, README).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import numpy as np
 
 from models.entropy import renyi2
 
-from ._options import check_int
+from ._options import check_float, check_int
 from .base import QueryContext, QueryStrategy, StrategyResult
 
 __all__ = ["RolloutUncertaintyStrategy"]
@@ -30,14 +34,16 @@ class RolloutUncertaintyStrategy(QueryStrategy):
     Args:
         n_candidates: region-prior candidates rolled out per round.
         fallbacks: extra ranked queries after the first ``k``.
+        radius: smallest distance between the picks of one batch, in units of the region's extent.
     """
 
     name = "rollout_uncertainty"
     needs_model = True
 
-    def __init__(self, n_candidates: int = 200, fallbacks: int = 4):
+    def __init__(self, n_candidates: int = 200, fallbacks: int = 4, radius: float = 0.125):
         self.n_candidates = check_int("n_candidates", n_candidates, minimum=1)
         self.fallbacks = check_int("fallbacks", fallbacks, minimum=0)
+        self.radius = check_float("radius", radius, nonneg=True)
 
     def query(self, context: QueryContext, k: int = 1) -> StrategyResult:
         self._check(context, k)
@@ -48,7 +54,16 @@ class RolloutUncertaintyStrategy(QueryStrategy):
         for i in np.flatnonzero(fail):
             h = renyi2(context.policy.condition(out.paths[i]).moment_matched("epistemic"))
             score[i] = float(np.max(h))
-        order = np.argsort(-score, kind="stable")[: k + self.fallbacks]
+        ranked = np.argsort(-score, kind="stable")
+        X = (C - context.low) / (context.high - context.low)
+        picks: list[int] = []
+        for i in ranked:
+            if len(picks) == k:
+                break
+            if all(np.linalg.norm(X[i] - X[j]) >= self.radius for j in picks):
+                picks.append(int(i))
+        rest = [int(i) for i in ranked if int(i) not in picks]
+        order = np.array((picks + rest)[: k + self.fallbacks], dtype=int)
         # starts predicted to succeed come last, in draw order, with score 0
         return StrategyResult(queries=C[order], scores=np.where(np.isfinite(score[order]), score[order], 0.0),
                               info={"predicted_success": float(np.mean(~fail))})
