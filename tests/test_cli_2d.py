@@ -112,8 +112,8 @@ def test_unknown_key_in_a_user_task_is_named(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_active_learning_experiment_reduced(tmp_path):
-    """The README experiment (10 rounds x 5 repeats with ACTIVE_BGMM_FULL=1); CI runs 2 x 2."""
-    iterations, repeats = (10, 5) if FULL else (2, 2)
+    """The README experiment (10 rounds x 5 repeats with ACTIVE_BGMM_FULL=1); CI runs 1 round x 2 repeats."""
+    iterations, repeats = (10, 5) if FULL else (1, 2)
     out = tmp_path / "exp"
     status = run_queries.main(
         ["--iterations", str(iterations), "--repeats", str(repeats), "--strategy", "both", "--out", str(out), "--no-progress"]

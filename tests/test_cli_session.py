@@ -166,7 +166,7 @@ def test_ctrl_c_stops_with_a_message_and_exit_130(tmp_path):
     assert f"interrupted after {n} rounds; results in {out}" in err
     from robot.session import Session
 
-    s = Session.load(out / "sessions" / "coverage-seed0")
+    s = Session.load(out / "sessions" / f"{DEFAULT_STRATEGY}-seed0")
     assert len(s.manifest["rounds"]) == n
 
 

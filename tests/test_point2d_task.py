@@ -371,3 +371,11 @@ def test_tomls_parse_with_tomllib():
     for name in BUILTIN_2D:
         text = (resources.files("robot.tasks") / f"{name}.toml").read_text()
         assert tomllib.loads(text)["kind"] == "point2d"
+
+
+def test_a_kind_that_is_not_a_string_is_a_clean_task_error():
+    from models.errors import TaskError
+    from robot.tasks.loader import task_from_dict
+
+    with pytest.raises(TaskError, match=r"unknown kind \['point2d'\]"):
+        task_from_dict({"kind": ["point2d"]}, "fuzzed.toml")

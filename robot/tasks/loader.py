@@ -91,7 +91,7 @@ def task_from_dict(data: dict, source: str = "<dict>") -> Any:
     kind = data.get("kind")
     if kind is None:
         raise TaskError(f"{source}: missing key 'kind' (one of: {', '.join(sorted(TASK_KINDS))})")
-    if kind not in TASK_KINDS:
+    if not isinstance(kind, str) or kind not in TASK_KINDS:
         raise TaskError(
             f"{source}: unknown kind {kind!r} (known kinds: {', '.join(sorted(TASK_KINDS))})"
         )
