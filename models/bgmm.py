@@ -28,6 +28,9 @@ from .mixtures import StudentTMixture
 
 __all__ = ["BGMMPolicy", "predictive_from_sklearn"]
 
+#: Refits with ``reg_covar`` ×100 each when sklearn reports collapsed components.
+_REG_RETRIES = 2
+
 
 def predictive_from_sklearn(bgmm: BayesianGaussianMixture, prune_dof: float = 0.5) -> tuple[StudentTMixture, np.ndarray]:
     """The Student-t predictive mixture of a fitted ``BayesianGaussianMixture``.
@@ -135,6 +138,29 @@ class BGMMPolicy:
                 f"too few samples: {n} samples for n_components={self.n_components} (need at least {max(self.n_components, 2)})"
             )
         dof_prior = d + 1.0 if self.degrees_of_freedom_prior is None else self.degrees_of_freedom_prior
+        reg = float(self.reg_covar)
+        for attempt in range(_REG_RETRIES + 1):
+            try:
+                bgmm = self._fit_sklearn(data, dof_prior, reg)
+                break
+            except ValueError as exc:  # sklearn: "some components have ill-defined empirical covariance"
+                if "ill-defined empirical covariance" not in str(exc):
+                    raise
+                if attempt == _REG_RETRIES:
+                    raise InvalidInputError(
+                        f"the BGMM fit failed with collapsed components even with reg_covar = {reg:g} "
+                        f"({n} samples of dimension {d}; are the demonstrations degenerate?)") from None
+                reg *= 100.0  # a collapsed (e.g. constant) demonstration: regularise the covariances more
+        self.reg_covar_used_ = reg
+        self.bgmm_ = bgmm
+        self.predictive_, self.kept_components_ = predictive_from_sklearn(bgmm, self.prune_dof)
+        self.n_states_ = X.shape[1]
+        self.n_actions_ = U.shape[1]
+        self.n_samples_ = n
+        self._conditioner = TMixtureConditioner(self.predictive_, self.n_states_)
+        return self
+
+    def _fit_sklearn(self, data: np.ndarray, dof_prior: float, reg_covar: float) -> BayesianGaussianMixture:
         bgmm = BayesianGaussianMixture(
             n_components=self.n_components,
             covariance_type="full",
@@ -147,7 +173,7 @@ class BGMMPolicy:
             max_iter=self.max_iter,
             n_init=self.n_init,
             tol=self.tol,
-            reg_covar=self.reg_covar,
+            reg_covar=reg_covar,
             init_params=self.init_params,
             random_state=self.random_state,
         )
@@ -155,13 +181,7 @@ class BGMMPolicy:
         with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):
             warnings.simplefilter("ignore", ConvergenceWarning)
             bgmm.fit(data)
-        self.bgmm_ = bgmm
-        self.predictive_, self.kept_components_ = predictive_from_sklearn(bgmm, self.prune_dof)
-        self.n_states_ = X.shape[1]
-        self.n_actions_ = U.shape[1]
-        self.n_samples_ = n
-        self._conditioner = TMixtureConditioner(self.predictive_, self.n_states_)
-        return self
+        return bgmm
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "predictive_"):

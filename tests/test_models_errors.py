@@ -238,3 +238,4 @@ def test_condition_far_beyond_double_precision_is_a_clear_error(data):
         policy.predict(np.array([[1e300, 0.0]]))
     with pytest.raises(InvalidInputError, match=r"x = \[0.0, 1e\+300\]"):
         policy.condition(np.array([[0.0, 0.0], [0.0, 1e300]]))  # the offending row is named
+

@@ -225,7 +225,8 @@ INVALID = [
 ]
 
 
-@pytest.mark.parametrize("path,value,message", INVALID, ids=[f"{p}={v!r}" for p, v, _ in INVALID])
+@pytest.mark.parametrize("path,value,message", INVALID,
+                         ids=[f"{p}=<deleted>" if v is DELETE else f"{p}={v!r}" for p, v, _ in INVALID])
 def test_validation_errors_name_the_key(path, value, message):
     with pytest.raises(TaskError, match=r"^src\.toml: " + message):
         Point2DTask.from_dict(mutate(path, value), "src.toml")

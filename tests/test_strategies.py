@@ -215,3 +215,11 @@ def test_rollout_uncertainty_batch_is_spread_and_its_first_pick_unchanged():
     assert min(gaps) >= learner.strategy.radius
     with pytest.raises(InvalidInputError, match="radius"):
         make_strategy("rollout_uncertainty", radius=-1.0)
+
+
+def test_a_random_layout_whose_fit_collapsed_a_component_now_fits():
+    """Found by hypothesis (seed 1679, coverage): sklearn failed with an ill-defined covariance;
+    the fit now retries with more regularisation (models.BGMMPolicy)."""
+    task = _random_task(1679)
+    learner, res = _queries(task, "coverage", k=2, seed=1679 % 7)
+    assert all(_feasible(task, x) for x in res.queries)
