@@ -3,13 +3,18 @@
 * The repository root is put on ``sys.path`` so ``pytest`` works without installing the package.
 * BLAS runs single-threaded: the models use many tiny matrices, for which thread start-up
   dominates (a BGMM fit is ~7x slower with two busy threads than with one).
+* MuJoCo renders offscreen with EGL unless ``MUJOCO_GL`` says otherwise (set before any test
+  module imports mujoco, so that it holds in every pytest-xdist worker, whichever tests it runs).
 * ``policy_2d``: one fitted BGMM policy (Dx = 2, Du = 1) shared by the model tests.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # loads the BLAS libraries so they can be limited below
 import pytest
