@@ -224,7 +224,6 @@ class ActiveLearner:
                 raise InvalidInputError("demonstrations: need at least one demonstration")
         self._base_tracker = world.stabilizer()
         self.tracker = self._base_tracker
-        self.stabilizer_used = "fixed"
         self._fit()
         self._planner: QueryPlanner | None = None
         self._planner_args = (problem_options or {}, {"n_components": q_components, "n_draws": n_draws},
@@ -270,12 +269,12 @@ class ActiveLearner:
         self.policy.fit(states, actions)
         calibrated = CalibratedTracker(self._base_tracker).fit(states, actions)
         choice = "calibrated" if self.stabilizer in ("auto", "calibrated") else "fixed"
-        self._monitor_rate = None
+        self._monitor_rate = None  # the monitor of this fit, computed once (here with auto, else on first use)
         if self.stabilizer == "auto" and self.model is not None:
-            rates = {name: float(np.mean(self.model.simulate(ProductOfExperts(self.policy, tracker), self.monitor).success))
+            rates = {name: self._monitor_success(ProductOfExperts(self.policy, tracker))
                      for name, tracker in (("calibrated", calibrated), ("fixed", self._base_tracker))}
             choice = "fixed" if rates["fixed"] > rates["calibrated"] else "calibrated"
-            self._monitor_rate = rates[choice]  # the monitor of this fit: the same policy from the same starts
+            self._monitor_rate = rates[choice]
         self.stabilizer_used = choice
         self.tracker = calibrated if choice == "calibrated" else self._base_tracker
 
@@ -290,9 +289,13 @@ class ActiveLearner:
         """The monitor: predicted success from the fixed region-prior starts (``None`` without a model)."""
         if self.model is None:
             return None
-        if getattr(self, "_monitor_rate", None) is not None:
-            return self._monitor_rate
-        return float(np.mean(self.model.simulate(self.poe, self.monitor).success))
+        if self._monitor_rate is None:
+            self._monitor_rate = self._monitor_success(self.poe)
+        return self._monitor_rate
+
+    def _monitor_success(self, policy) -> float:
+        """The fraction of the monitor's starts from which the planning model predicts ``policy`` succeeds."""
+        return float(np.mean(self.model.simulate(policy, self.monitor).success))
 
     def plan(self) -> QueryResult:
         """Fit ``q`` (warm-started from the last round's) and run the multi-start; appended to :attr:`results`."""

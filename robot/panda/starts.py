@@ -14,7 +14,7 @@ from .kinematics import solve_cup_ik, symbolic_fk
 from .model import HAND_FRAME, load_panda
 from .task_space import CupFeatures
 
-__all__ = ["RegionStartSampler"]
+__all__ = ["RegionStartSampler", "UprightStartSolver"]
 
 #: IK tilt bound of a sampled start (rad): well inside any tilt tolerance.
 START_TILT = 0.02
@@ -24,16 +24,47 @@ START_MARGIN = 0.005
 LIMIT_MARGIN = 0.05
 
 
+class UprightStartSolver:
+    """An admissible upright start holding the cup at a given position and heading, by IK.
+
+    An upright IK (:func:`robot.panda.kinematics.solve_cup_ik`, tilt ≤ :data:`START_TILT`)
+    within the query region shrunk by :data:`LIMIT_MARGIN`, started from the
+    initial start whose cup is nearest the position (plus 0.05 rad noise); the
+    solution counts when the IK converged and its feasibility margin (limits,
+    FCL clearance beyond the collision margin, tilt) is at least :data:`START_MARGIN`.
+    Shared by the region sampler and the held-out generator of a task without a region.
+
+    Args:
+        task: the task.
+        feasibility: ``q -> margin`` (``≥ 0`` iff admissible), e.g.
+            :func:`robot.panda.feasibility.feasibility_margin` on the task's collision world.
+        features: the :class:`robot.panda.task_space.CupFeatures`.
+    """
+
+    def __init__(self, task, feasibility, features):
+        self.feasibility = feasibility
+        self.fk = symbolic_fk(load_panda(), HAND_FRAME, task.cup.placement)
+        self.initial = np.asarray(task.starts)
+        self.initial_cups = features(self.initial)[:, :3]
+        self.lower = task.low + LIMIT_MARGIN
+        self.upper = task.high - LIMIT_MARGIN
+
+    def solve(self, position, yaw: float, rng: np.random.Generator) -> np.ndarray | None:
+        """The start for the cup at ``position`` with heading ``yaw``, or ``None`` (unreachable or infeasible)."""
+        near = int(np.argmin(np.linalg.norm(self.initial_cups - position, axis=1)))
+        q0 = self.initial[near] + rng.normal(0.0, 0.05, self.initial.shape[1])
+        res = solve_cup_ik(self.fk, position, q0, self.lower, self.upper, yaw=float(yaw), max_tilt=START_TILT)
+        if not res.success or self.feasibility(res.q) < START_MARGIN:
+            return None
+        return res.q
+
+
 class RegionStartSampler:
     """Feasible starts whose cup pose ``φ(q)`` lies in ``task.region_of_interest``.
 
-    A draw: a cup pose ``(p, ψ)`` uniform on the region; an upright IK
-    (:func:`robot.panda.kinematics.solve_cup_ik`, tilt ≤ :data:`START_TILT`)
-    within the query region shrunk by :data:`LIMIT_MARGIN`, started from the
-    initial start whose cup is nearest ``p`` (plus 0.05 rad noise); kept when
-    the IK converged, the start's feasibility margin (limits, FCL clearance
-    beyond the collision margin, tilt) is at least :data:`START_MARGIN` and
-    ``φ(q)`` is in the region. Poses the arm cannot reach are redrawn, so the
+    A draw: a cup pose ``(p, ψ)`` uniform on the region and its
+    :class:`UprightStartSolver` start, kept when there is one and ``φ(q)`` is in
+    the region. Poses the arm cannot reach are redrawn, so the
     starts are uniform on the *reachable* part of the region.
 
     Args:
@@ -46,29 +77,18 @@ class RegionStartSampler:
     def __init__(self, task, feasibility, features=None):
         if task.region_of_interest is None:
             raise InfeasibleError(f"task {task.name!r} declares no region_of_interest")
-        panda = load_panda()
         self.task = task
-        self.feasibility = feasibility
-        self.features = CupFeatures(panda, task.cup.placement) if features is None else features
-        self.fk = symbolic_fk(panda, HAND_FRAME, task.cup.placement)
+        self.features = CupFeatures(load_panda(), task.cup.placement) if features is None else features
+        self.solver = UprightStartSolver(task, feasibility, self.features)
         self.region = task.region_of_interest
-        self.initial = np.asarray(task.starts)
-        self.initial_cups = self.features(self.initial)[:, :3]
-        self.lower = task.low + LIMIT_MARGIN
-        self.upper = task.high - LIMIT_MARGIN
 
     def propose(self, rng: np.random.Generator) -> np.ndarray | None:
         """One draw: a feasible start, or ``None`` when this pose is not reachable."""
         pose = self.region.sample(1, rng)[0]
-        near = int(np.argmin(np.linalg.norm(self.initial_cups - pose[:3], axis=1)))
-        q0 = self.initial[near] + rng.normal(0.0, 0.05, self.initial.shape[1])
-        res = solve_cup_ik(self.fk, pose[:3], q0, self.lower, self.upper, yaw=float(pose[3]),
-                           max_tilt=START_TILT)
-        if not res.success or self.feasibility(res.q) < START_MARGIN:
+        q = self.solver.solve(pose[:3], pose[3], rng)
+        if q is None or not self.region.contains(self.features(q[None]), tol=1e-3)[0]:
             return None
-        if not self.region.contains(self.features(res.q[None]), tol=1e-3)[0]:
-            return None
-        return res.q
+        return q
 
     def sample(self, rng: np.random.Generator, max_draws: int = 500, accept=None) -> np.ndarray:
         """The first feasible draw (and, when given, ``accept(q)`` true).

@@ -17,13 +17,14 @@ from models.errors import ActiveBGMMError, InfeasibleError, InvalidInputError, S
 from models.poe import LinearTracker
 from planner.problems import Problem
 from robot.demonstration import Demonstration, Rollout
+from robot.tasks.panda import HELD_OUT_N, HELD_OUT_SEED
 
 from .feasibility import feasibility_margin
-from .kinematics import solve_cup_ik, symbolic_fk
+from .kinematics import symbolic_fk
 from .model import HAND_FRAME, load_panda
 from .problem import DEFAULTS, panda_problem
 from .rollout import rollout, scene_for, success_rate, world_for
-from .starts import RegionStartSampler
+from .starts import RegionStartSampler, UprightStartSolver
 from .task_space import CupFeatures, TaskSpacePolicy, to_task_space
 from .teacher import PandaTeacher, goal_configuration
 
@@ -32,10 +33,9 @@ if TYPE_CHECKING:
 
 __all__ = ["HELD_OUT_SEED", "N_HELD_OUT", "PandaWorld", "held_out_cache_path", "render_queries"]
 
-#: Number of held-out evaluation starts of a task that does not set ``[held_out] n``.
-N_HELD_OUT = 30
-#: Seed of the held-out generator of a task that does not set ``[held_out] seed``.
-HELD_OUT_SEED = 20240611
+#: Number and seed of the held-out starts of a task that does not set ``[held_out]`` (one definition:
+#: :data:`robot.tasks.panda.HELD_OUT_N`, :data:`robot.tasks.panda.HELD_OUT_SEED`).
+N_HELD_OUT, HELD_OUT_SEED = HELD_OUT_N, HELD_OUT_SEED
 #: Bump when the generator changes, so that stale disk caches are not reused.
 _HELD_OUT_VERSION = 2
 #: Uniform samples drawn per batch by :meth:`PandaWorld.random_start`, and the most batches tried.
@@ -232,12 +232,10 @@ class PandaWorld:
         faces (a side at random; 6–30 cm beyond its face plane; along the
         face from 15 cm past one edge to 15 cm past the other; heights from
         the cavity floor to 10 cm above the cavity top), with a heading
-        towards the target ± 0.3 rad. Each is solved by an upright IK
-        (:func:`robot.panda.kinematics.solve_cup_ik`, tilt ≤ 0.02 rad) within
-        the query region shrunk by 0.05 rad, started from the nearest initial
-        start. A solution is kept if :meth:`feasibility_margin` ``≥ 5 mm``
-        (clear of the limits, the obstacles and the tilt bound) and the
-        teacher demonstrates from it successfully.
+        towards the target ± 0.3 rad. Each is solved by the same upright IK
+        as the region's starts (:class:`robot.panda.starts.UprightStartSolver`:
+        tilt ≤ 0.02 rad, 0.05 rad inside the query region, feasibility margin
+        ``≥ 5 mm``) and kept if the teacher demonstrates from it successfully.
 
         Raises:
             SolverError: fewer than ``n`` starts in ``100 n`` candidates.
@@ -248,11 +246,9 @@ class PandaWorld:
         rng = np.random.default_rng(seed)
         if self.sampler is not None:
             return np.array([self.sampler.sample(rng, accept=self._teacher_succeeds) for _ in range(n)])
-        initial = self.initial_starts()
-        initial_cups = np.array([task.cup_pose(q)[0] for q in initial])
+        solver = UprightStartSolver(task, self.feasibility_margin, self.features)
         sides = [s for s in box.open_sides if s[1] in "xy"]
         half = box.inner_size / 2
-        lower, upper = task.low + 0.05, task.high - 0.05
         out: list[np.ndarray] = []
         tried = 0
         while len(out) < n and tried < 100 * n:
@@ -268,15 +264,9 @@ class PandaWorld:
             p = box.position + box.rotation @ local
             to_target = task.target.position - p
             yaw = math.atan2(to_target[1], to_target[0]) + rng.uniform(-0.3, 0.3)
-            q0 = initial[int(np.argmin(np.linalg.norm(initial_cups - p, axis=1)))] + rng.normal(0.0, 0.05, 7)
-            res = solve_cup_ik(self._fk, p, q0, lower, upper, yaw=yaw, max_tilt=0.02)
-            if not res.success or self.feasibility_margin(res.q) < 0.005:
-                continue
-            try:
-                self.teacher.demonstrate(res.q)
-            except ActiveBGMMError:
-                continue
-            out.append(res.q)
+            q = solver.solve(p, yaw, rng)
+            if q is not None and self._teacher_succeeds(q):
+                out.append(q)
         if len(out) < n:
             raise SolverError(f"held-out generation found only {len(out)} of {n} starts in {tried} candidates")
         return np.array(out)

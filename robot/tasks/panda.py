@@ -91,6 +91,8 @@ SIDES: dict[str, str] = {
 }
 #: Coordinates of the cup pose: the region of interest's and the task-space policy's state.
 CUP_POSE = ("cup_x", "cup_y", "cup_z", "cup_yaw")
+#: Held-out starts of a task that does not set ``[held_out] n`` / ``seed``.
+HELD_OUT_N, HELD_OUT_SEED = 30, 20240611
 #: Representations of the learned policy (``[policy] space``).
 POLICY_SPACES = ("joint", "task")
 _SIDE_AXIS = {"+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0), "+z": (2, 1.0), "-z": (2, -1.0)}
@@ -334,8 +336,8 @@ class PandaTask:
     max_time: float = 10.0
     policy_space: str = "joint"
     region_of_interest: RegionOfInterest | None = None
-    held_out_n: int = 30
-    held_out_seed: int = 20240611
+    held_out_n: int = HELD_OUT_N
+    held_out_seed: int = HELD_OUT_SEED
     teacher_clearance: float | None = None
     source: str = field(default="", compare=False)
 
@@ -555,8 +557,8 @@ class _Parser(TableParser):
             tolerances=tolerances, query_lower=lower, query_upper=upper,
             demonstration_starts=starts, max_time=max_time, policy_space=space,
             region_of_interest=region,
-            held_out_n=self.integer(held.get("n", 30), "held_out.n", minimum=1),
-            held_out_seed=self.integer(held.get("seed", 20240611), "held_out.seed", minimum=0),
+            held_out_n=self.integer(held.get("n", HELD_OUT_N), "held_out.n", minimum=1),
+            held_out_seed=self.integer(held.get("seed", HELD_OUT_SEED), "held_out.seed", minimum=0),
             teacher_clearance=clearance, source=self.source,
         )
         self.feasibility(task)
