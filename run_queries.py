@@ -59,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<task>-<timestamp>)")
     p.add_argument("--iterations", type=int, default=0, help="rounds of query -> demonstration -> refit (default 0: plan only)")
     p.add_argument("--strategy", default=None,
-                   help="query strategy, or several separated by commas: paper, random, coverage, rollout_uncertainty; "
+                   help="query strategy, or several separated by commas: paper, random, coverage, rollout_uncertainty, frontier; "
                         "'both' = the default and random (default: rollout_uncertainty where the task has a planning model, "
                         "else random; 'both' is then random and paper)")
     p.add_argument("--batch", type=int, default=1, help="demonstrations per round (default 1)")
@@ -81,7 +81,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="recorded demonstrations (.npz / .csv files, or folders of them): fit on them and plan the "
                         "next queries, no simulated teacher (the output folder is a session, see 'session --help')")
     p.add_argument("--resume", type=Path, default=None, metavar="DIR",
-                   help="continue the simulated run in DIR up to --iterations rounds (its other settings are kept)")
+                   help="continue the simulated run in DIR up to --iterations rounds (its other settings are kept; "
+                        "a different one given here is an error)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of tables")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -325,6 +326,10 @@ def _from_demos(args, task, strategy: str, out: Path) -> int:
     return 0
 
 
+#: The flags ``--resume`` takes from its own command line; every other one is the run's saved setting.
+RESUME_OVERRIDES = ("iterations", "until", "jobs", "json", "no_figures", "no_progress")
+
+
 def _resume(args, state: dict) -> int:
     """``--resume DIR``: continue every (strategy, seed) session of a simulated run up to ``--iterations``."""
     from models.errors import ActiveBGMMError
@@ -336,9 +341,19 @@ def _resume(args, state: dict) -> int:
         saved = summary["args"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
         return _error(f"--resume {out}: not a run folder of run_queries.py ({exc})")
-    for key in ("iterations", "until", "jobs", "json", "no_figures", "no_progress"):
+    defaults = vars(_parser().parse_args([]))
+    for key, value in vars(args).items():  # a setting given with --resume must be the run's own
+        if key in RESUME_OVERRIDES or key == "resume":
+            continue
+        given = str(value) if isinstance(value, Path) else value
+        if given != defaults.get(key) and given != saved.get(key, defaults.get(key)):
+            flag = "--" + key.replace("_", "-")
+            return _error(f"--resume {out}: {flag} {given} differs from the run's {saved.get(key, defaults.get(key))!r}; "
+                          f"--resume keeps the run's settings except {', '.join('--' + k.replace('_', '-') for k in RESUME_OVERRIDES)} "
+                          "(start a new run to change the others)")
+    for key in RESUME_OVERRIDES:
         saved[key] = getattr(args, key)
-    merged = argparse.Namespace(**(vars(_parser().parse_args([])) | saved))
+    merged = argparse.Namespace(**(defaults | saved))
     try:
         _check_flags(merged)
         jobs = []

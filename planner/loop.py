@@ -236,6 +236,8 @@ class ActiveLearner:
         #: (a restored session's last ``q``), and the number of rounds planned before this object.
         self.warm_q = None
         self.rounds_before = 0
+        #: the monitor (predicted success) of every round's fit so far, oldest first (also restored)
+        self.monitor_trace: list[float] = []
 
     @property
     def planner(self) -> QueryPlanner:
@@ -314,6 +316,7 @@ class ActiveLearner:
         return {
             "rng": self.rng.bit_generator.state,
             "rounds": self.rounds_before + len(self.results),
+            "monitor_trace": list(self.monitor_trace),
             "q": None if q is None else {"weights": q.weights.tolist(), "means": q.means.tolist(),
                                          "covariances": q.covariances.tolist()},
         }
@@ -326,6 +329,7 @@ class ActiveLearner:
             raise InvalidInputError("restore: this learner has already planned a round")
         self.rng.bit_generator.state = state["rng"]
         self.rounds_before = int(state["rounds"])
+        self.monitor_trace = [float(v) for v in state.get("monitor_trace", [])]
         q = state.get("q")
         self.warm_q = None if q is None else GaussianMixture(q["weights"], q["means"], q["covariances"])
         return self
@@ -353,6 +357,7 @@ class ActiveLearner:
             result=result,
             model=self.model,
             demonstrated=self._data()[0],
+            monitor=tuple(self.monitor_trace),
         )
 
     def _demonstrate(self, options: np.ndarray, notes: list, keep: bool = True) -> list[np.ndarray]:
@@ -388,6 +393,8 @@ class ActiveLearner:
         notes: list = []
         rate = float(self.evaluate(self.poe))
         monitor = self.predicted_success()
+        if monitor is not None:
+            self.monitor_trace.append(monitor)
         stop = monitor is not None and monitor >= self.stop_at
         demonstrate = demonstrate and not (until and stop)
         res, sres = self.propose(self.batch)

@@ -146,6 +146,26 @@ def test_teaching_workflow_on_the_command_line(tmp_path):
     assert (tmp_path / "flat" / "manifest.json").is_file()
 
 
+def test_resume_continues_a_simulated_run_and_refuses_changed_settings(tmp_path):
+    out = tmp_path / "run"
+    common = ("--no-figures", "--no-progress", "--jobs", "1")
+    p = cli("--task", "reach2d", "--strategy", "random", "--iterations", "1", "--n-components", "8",
+            "--out", out, *common)
+    assert p.returncode == 0, p.stderr
+    rounds = lambda: len(json.loads((out / "history.json").read_text()))  # noqa: E731
+    assert rounds() == 2  # round 0 (the initial fit) and round 1
+    for flag, value, saved in (("--strategy", "paper", "'random'"), ("--n-components", "9", "8"),
+                               ("--task", "reach2d_maze", "'reach2d'")):
+        proc = cli("--resume", out, "--iterations", "2", flag, value, *common)
+        assert_clean_error(proc, f"{flag} {value} differs from the run's {saved}")
+    assert rounds() == 2  # nothing written by the refused resumes
+    p = cli("--resume", out, "--iterations", "2", "--strategy", "random", *common)  # the saved value: accepted
+    assert p.returncode == 0, p.stderr
+    assert rounds() == 3
+    assert_clean_error(cli("--resume", tmp_path / "nothing", "--iterations", "2", *common),
+                       "not a run folder of run_queries.py")
+
+
 def test_ctrl_c_stops_with_a_message_and_exit_130(tmp_path):
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, str(ROOT / "run_queries.py"), "--iterations", "50", "--out", str(out),

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from models.errors import ActiveBGMMError, InvalidInputError
 from planner.loop import ActiveLearner
-from planner.strategies import STRATEGIES, CoverageStrategy, make_strategy
+from planner.strategies import STRATEGIES, CoverageStrategy, QueryContext, make_strategy
 from planner.strategies.coverage import farthest_first, greedy_coverage
 from robot.point2d.world import Point2DWorld
 from robot.tasks import load_task
@@ -34,7 +34,7 @@ def _feasible(task, x) -> bool:
 def _queries(task, name, k=2, seed=0):
     learner = ActiveLearner(Point2DWorld(task, seed=seed), strategy=name, seed=seed, batch=k,
                             monitor_q=name == "paper", monitor_starts=50,
-                            strategy_options={"n_candidates": 60} if name in ("coverage", "rollout_uncertainty") else None,
+                            strategy_options={"n_candidates": 60} if name in ("coverage", "rollout_uncertainty", "frontier", "staged") else None,
                             evaluate=lambda policy: 0.0, planner_options={"n_jobs": 1})
     res = learner.plan() if learner.strategy.needs_result else None
     return learner, learner.strategy.query(learner.context(res), k=k)
@@ -77,7 +77,7 @@ def _random_task(seed: int) -> Point2DTask:
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 10_000), name=st.sampled_from(["coverage", "random", "rollout_uncertainty"]))
+@given(seed=st.integers(0, 10_000), name=st.sampled_from(["coverage", "random", "rollout_uncertainty", "frontier", "staged"]))
 def test_strategies_are_feasible_on_random_layouts(seed, name):
     task = _random_task(seed)
     _, res = _queries(task, name, k=2, seed=seed % 7)
@@ -223,3 +223,113 @@ def test_a_random_layout_whose_fit_collapsed_a_component_now_fits():
     task = _random_task(1679)
     learner, res = _queries(task, "coverage", k=2, seed=1679 % 7)
     assert all(_feasible(task, x) for x in res.queries)
+
+
+class _Verdicts:
+    """A planning model whose verdict is a fixed function of the start (for hand-checkable rankings)."""
+
+    def __init__(self, fails):
+        self.fails = fails
+
+    def simulate(self, policy, starts, *, record=False):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(success=~np.array([self.fails(x) for x in starts], dtype=bool))
+
+
+def _grid_context(fails, demonstrated=np.zeros((0, 2))):
+    g = np.linspace(0.0, 1.0, 11)
+    C = np.array([[a, b] for a in g for b in g])
+    return QueryContext(policy=None, rollout_policy=None, low=np.zeros(2), high=np.ones(2),
+                        sample=lambda n: C[:n], model=_Verdicts(fails), demonstrated=demonstrated), C
+
+
+def test_frontier_asks_the_failures_nearest_the_basin_of_success_by_brute_force():
+    # success where x0 < 0.45: the frontier failures are the column x0 = 0.5 (0.1 from x0 = 0.4)
+    ctx, C = _grid_context(lambda x: x[0] > 0.45)
+    res = make_strategy("frontier", radius=0.0, fallbacks=0).query(ctx, k=11)
+    np.testing.assert_allclose(res.queries[:, 0], 0.5)
+    # brute force: the score is minus the distance to the nearest predicted success, failures first
+    full = make_strategy("frontier", radius=0.0, fallbacks=len(C)).query(ctx, k=1)
+    ok = C[C[:, 0] < 0.45]
+    for x, s in zip(full.queries, full.scores):
+        if x[0] > 0.45:
+            assert s == pytest.approx(-np.min(np.linalg.norm(ok - x, axis=1)), abs=1e-12)
+        else:
+            assert s < -1.0
+    assert np.all(np.diff(full.scores) <= 0) and full.info["predicted_success"] == pytest.approx(55 / 121)
+    # a spread batch: the picks are >= radius apart
+    spread = make_strategy("frontier", radius=0.25, fallbacks=0).query(ctx, k=3)
+    assert min(np.linalg.norm(a - b) for i, a in enumerate(spread.queries) for b in spread.queries[:i]) >= 0.25
+
+
+def test_frontier_without_a_success_or_a_failure_falls_back_to_the_demonstrations():
+    demo = np.array([[1.0, 1.0]])
+    ctx, C = _grid_context(lambda x: True, demo)
+    res = make_strategy("frontier", fallbacks=0).query(ctx, k=1)
+    np.testing.assert_allclose(res.queries[0], [1.0, 1.0])  # nearest to the demonstrated state
+    assert res.info["fallback"] == "nearest to the demonstrations"
+    ctx, C = _grid_context(lambda x: False, demo)
+    res = make_strategy("frontier", fallbacks=0).query(ctx, k=1)
+    np.testing.assert_allclose(res.queries[0], [0.0, 0.0])  # farthest from it
+    assert res.info["fallback"] == "farthest from the demonstrations"
+    with pytest.raises(InvalidInputError, match="radius"):
+        make_strategy("frontier", radius=float("nan"))
+
+
+def test_stalled_is_the_first_run_of_patience_rounds_without_a_new_maximum():
+    from planner.strategies.staged import stalled
+
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        m = rng.integers(0, 5, size=int(rng.integers(0, 9))) / 4
+        p = int(rng.integers(1, 4))
+        # brute force: count the rounds since the last new maximum, round by round
+        best, since, expect = -np.inf, 0, False
+        for v in m:
+            since = 0 if v > best else since + 1
+            best = max(best, v)
+            expect |= since >= p
+        assert stalled(m, p) == expect, (m, p)
+
+
+def test_staged_switches_once_the_monitor_stalls_and_stays_switched(monkeypatch):
+    from dataclasses import replace
+
+    ctx, C = _grid_context(lambda x: x[0] > 0.45)
+    staged = make_strategy("staged", patience=2, fallbacks=0)
+
+    class Paths(_Verdicts):
+        def simulate(self, policy, starts, *, record=False):
+            out = super().simulate(policy, starts)
+            out.paths = [np.array([x]) for x in starts]
+            return out
+
+    class Flat:  # the epistemic entropy of a path = the start's first coordinate (the rule ranks by it)
+        def condition(self, X):
+            from types import SimpleNamespace
+            return SimpleNamespace(moment_matched=lambda kind: SimpleNamespace(x=X[:, 0]))
+
+    import planner.strategies.rollout_uncertainty as ru
+
+    ctx = replace(ctx, model=Paths(ctx.model.fails), policy=Flat())
+    monkeypatch.setattr(ru, "renyi2", lambda g: g.x)
+    for monitor, stage in (((), "frontier"), ((0.4, 0.5, 0.5), "frontier"), ((0.4, 0.5, 0.5, 0.45), "rollout_uncertainty"),
+                           ((0.4, 0.5, 0.5, 0.45, 0.9), "rollout_uncertainty")):
+        res = staged.query(replace(ctx, monitor=monitor), k=1)
+        assert res.info["stage"] == stage
+        assert res.queries[0][0] == (0.5 if stage == "frontier" else 1.0)  # nearest the basin / most uncertain
+    with pytest.raises(InvalidInputError, match="patience"):
+        make_strategy("staged", patience=0)
+
+
+def test_the_monitor_trace_is_kept_across_a_restore():
+    task = load_task("reach2d")
+    learner = ActiveLearner(Point2DWorld(task), strategy="staged", seed=0, monitor_q=False, monitor_starts=40,
+                            strategy_options={"n_candidates": 40})
+    rec = learner.round(0, demonstrate=True)
+    assert learner.monitor_trace == [rec.predicted_success]
+    assert learner.context(None).monitor == (rec.predicted_success,)
+    other = ActiveLearner(Point2DWorld(task), strategy="staged", seed=0, monitor_q=False, monitor_starts=40)
+    other.restore(learner.state())
+    assert other.monitor_trace == learner.monitor_trace

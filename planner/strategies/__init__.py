@@ -5,8 +5,10 @@ command line, :func:`make_strategy` from code):
 
 - ``paper``: the paper's rule (the reproduction row);
 - ``random``: uniformly random feasible starts (the baseline);
-- ``coverage``: where the policy is predicted to fail most densely (rollout-aware; the default);
-- ``rollout_uncertainty``: failing starts ranked by the epistemic entropy along their predicted path.
+- ``coverage``: where the policy is predicted to fail most densely (rollout-aware);
+- ``rollout_uncertainty``: failing starts ranked by the epistemic entropy along their predicted path;
+- ``frontier``: the predicted failure nearest to a predicted success;
+- ``staged``: ``frontier`` until the monitor stalls, then ``rollout_uncertainty``.
 """
 
 from __future__ import annotations
@@ -17,9 +19,11 @@ from models.errors import InvalidInputError
 
 from .base import PlanningModel, QueryContext, QueryStrategy, StrategyResult
 from .coverage import CoverageStrategy
+from .frontier import FrontierStrategy
 from .paper import PaperStrategy
 from .random_start import RandomStrategy
 from .rollout_uncertainty import RolloutUncertaintyStrategy
+from .staged import StagedStrategy
 
 __all__ = [
     "PlanningModel",
@@ -29,7 +33,9 @@ __all__ = [
     "PaperStrategy",
     "RandomStrategy",
     "CoverageStrategy",
+    "FrontierStrategy",
     "RolloutUncertaintyStrategy",
+    "StagedStrategy",
     "STRATEGIES",
     "DEFAULT_STRATEGY",
     "make_strategy",
@@ -37,7 +43,8 @@ __all__ = [
 
 #: Name -> class of every strategy.
 STRATEGIES: dict[str, type[QueryStrategy]] = {
-    cls.name: cls for cls in (PaperStrategy, RandomStrategy, CoverageStrategy, RolloutUncertaintyStrategy)
+    cls.name: cls for cls in (PaperStrategy, RandomStrategy, CoverageStrategy, RolloutUncertaintyStrategy,
+                     FrontierStrategy, StagedStrategy)
 }
 
 #: The strategy of ``run_queries.py`` and :class:`planner.loop.ActiveLearner` when none is named

@@ -37,6 +37,9 @@ class QueryContext:
             query problem, solved), or ``None``.
         model: the task's :class:`PlanningModel`, or ``None`` when the task has none.
         demonstrated: ``(M, D)`` every state demonstrated so far.
+        monitor: the loop's monitor (predicted success from its fixed region-prior
+            starts, by the planning model) of every round's fit so far, oldest first;
+            the last is this round's (empty without a planning model or before a round).
     """
 
     policy: Any
@@ -47,6 +50,7 @@ class QueryContext:
     result: Any = None
     model: PlanningModel | None = None
     demonstrated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    monitor: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -22,48 +22,28 @@ import numpy as np
 
 from models.entropy import renyi2
 
-from ._options import check_float, check_int
-from .base import QueryContext, QueryStrategy, StrategyResult
+from ._select import SpreadRolloutStrategy
+from .base import QueryContext, StrategyResult
 
 __all__ = ["RolloutUncertaintyStrategy"]
 
 
-class RolloutUncertaintyStrategy(QueryStrategy):
-    """Failing starts ranked by the largest epistemic entropy on their predicted path.
-
-    Args:
-        n_candidates: region-prior candidates rolled out per round.
-        fallbacks: extra ranked queries after the first ``k``.
-        radius: smallest distance between the picks of one batch, in units of the region's extent.
-    """
+class RolloutUncertaintyStrategy(SpreadRolloutStrategy):
+    """Failing starts ranked by the largest epistemic entropy on their predicted path (options:
+    :class:`~planner.strategies._select.SpreadRolloutStrategy`)."""
 
     name = "rollout_uncertainty"
-    needs_model = True
-
-    def __init__(self, n_candidates: int = 200, fallbacks: int = 4, radius: float = 0.125):
-        self.n_candidates = check_int("n_candidates", n_candidates, minimum=1)
-        self.fallbacks = check_int("fallbacks", fallbacks, minimum=0)
-        self.radius = check_float("radius", radius, nonneg=True)
 
     def query(self, context: QueryContext, k: int = 1) -> StrategyResult:
         self._check(context, k)
-        C = np.asarray(context.sample(self.n_candidates), dtype=float)
+        C, X = self._candidates(context)
         out = context.model.simulate(context.rollout_policy, C, record=True)
         fail = ~np.asarray(out.success, dtype=bool)
         score = np.full(len(C), -np.inf)
         for i in np.flatnonzero(fail):
             h = renyi2(context.policy.condition(out.paths[i]).moment_matched("epistemic"))
             score[i] = float(np.max(h))
-        ranked = np.argsort(-score, kind="stable")
-        X = (C - context.low) / (context.high - context.low)
-        picks: list[int] = []
-        for i in ranked:
-            if len(picks) == k:
-                break
-            if all(np.linalg.norm(X[i] - X[j]) >= self.radius for j in picks):
-                picks.append(int(i))
-        rest = [int(i) for i in ranked if int(i) not in picks]
-        order = np.array((picks + rest)[: k + self.fallbacks], dtype=int)
+        order = self._order(X, score, k)
         # starts predicted to succeed come last, in draw order, with score 0
         return StrategyResult(queries=C[order], scores=np.where(np.isfinite(score[order]), score[order], 0.0),
                               info={"predicted_success": float(np.mean(~fail))})
