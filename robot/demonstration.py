@@ -1,13 +1,17 @@
-"""Immutable records of what the simulated world produced: demonstrations and rollouts."""
+"""Immutable records of what the simulated world produced, and what a planning model predicts:
+demonstrations, rollouts, predicted outcomes."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Demonstration", "Rollout"]
+from models.errors import InvalidInputError
+
+__all__ = ["Demonstration", "Outcomes", "Rollout", "RolloutBatch"]
 
 
 def _frozen(a: Any) -> np.ndarray:
@@ -93,3 +97,101 @@ class Rollout:
             "reason": self.reason,
             "info": dict(self.info),
         }
+
+
+@dataclass(frozen=True)
+class Outcomes:
+    """A task's planning model's predicted rollouts from a batch of starts (``planner.strategies.PlanningModel``).
+
+    Attributes:
+        starts: ``(N, D)`` starts.
+        verdicts: ``(N,)`` codes into ``names``.
+        steps: ``(N,)`` control periods executed.
+        names: the verdict of each code, ``names[0] == "success"`` (the others as the task's
+            :class:`Rollout` reasons).
+        paths: per start, the ``(T_i + 1, Dx)`` visited states in the policy's state
+            (``None`` unless recorded).
+        configurations: per start, the ``(T_i + 1, Dq)`` visited robot configurations, where
+            the model records them beside ``paths`` (the Panda's joint configurations; ``None``
+            unless recorded, and in the 2D task, whose states are its configurations).
+    """
+
+    starts: np.ndarray
+    verdicts: np.ndarray
+    steps: np.ndarray
+    names: tuple[str, ...]
+    paths: tuple[np.ndarray, ...] | None = None
+    configurations: tuple[np.ndarray, ...] | None = None
+
+    @property
+    def success(self) -> np.ndarray:
+        """``(N,)`` mask of the predicted successes."""
+        return self.verdicts == 0
+
+    def reasons(self) -> list[str]:
+        """The verdict of each start by name (``""`` for a success, as in :class:`Rollout`)."""
+        return ["" if v == 0 else self.names[v] for v in self.verdicts]
+
+
+class RolloutBatch:
+    """The bookkeeping of a planning model's rollouts stepped together: who still runs, verdicts, steps.
+
+    Every rollout runs until it is stopped with a verdict, or ends with ``"timeout"``
+    after ``⌈max_time / dt⌉`` periods.
+
+    Args:
+        starts: ``(N, D)`` finite starts.
+        names: the verdicts (:attr:`Outcomes.names`; ``"success"`` first, with ``"timeout"``
+            and ``"invalid action"``).
+        max_time: time limit (s, finite and > 0); dt: control period (s).
+
+    Attributes:
+        states: ``(N, D)`` each rollout's current state (a copy of ``starts``, to update in place).
+
+    Raises:
+        InvalidInputError: ``starts`` is not a finite ``(N, D)`` array, or ``max_time`` is not finite and > 0.
+    """
+
+    def __init__(self, starts, dim: int, names: tuple[str, ...], max_time: float, dt: float) -> None:
+        X = np.array(starts, dtype=float)
+        if X.ndim != 2 or X.shape[1] != dim or not np.all(np.isfinite(X)):
+            raise InvalidInputError(f"starts must be a finite (N, {dim}) array, got shape {X.shape}")
+        max_time = float(max_time)
+        if not (math.isfinite(max_time) and max_time > 0):
+            raise InvalidInputError(f"max_time must be finite and > 0, got {max_time!r}")
+        self.starts, self.states, self.names = X.copy(), X, names
+        self.n_steps = math.ceil(max_time / dt - 1e-9)
+        self.verdicts = np.full(len(X), names.index("timeout"))
+        self.steps = np.zeros(len(X), dtype=int)
+        self.active = np.ones(len(X), dtype=bool)
+
+    def running(self) -> np.ndarray:
+        """Indices of the rollouts still running."""
+        return np.flatnonzero(self.active)
+
+    def stop(self, idx: np.ndarray, mask, verdict: str) -> np.ndarray:
+        """End the rollouts ``idx[mask]`` with ``verdict``; returns the others, ``idx[~mask]``."""
+        mask = np.asarray(mask, dtype=bool)
+        self.verdicts[idx[mask]] = self.names.index(verdict)
+        self.active[idx[mask]] = False
+        return idx[~mask]
+
+    def commands(self, policy, idx: np.ndarray, dim: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+        """``policy.predict`` at the states ``idx``; non-finite rows end as ``"invalid action"``.
+
+        Returns:
+            ``(idx, U)``: the rollouts that go on and their ``(len(idx), dim)`` commands.
+
+        Raises:
+            InvalidInputError: the prediction is not ``(len(idx), dim)`` (``what`` names the policy).
+        """
+        U = np.asarray(policy.predict(self.states[idx]), dtype=float)
+        if U.shape != (len(idx), dim):
+            raise InvalidInputError(f"{what} must return ({len(idx)}, {dim}), got {U.shape}")
+        finite = np.all(np.isfinite(U), axis=1)
+        return self.stop(idx, ~finite, "invalid action"), U[finite]
+
+    def outcomes(self, **records) -> Outcomes:
+        """The :class:`Outcomes` so far (``records``: ``paths``, ``configurations``)."""
+        return Outcomes(starts=self.starts.copy(), verdicts=self.verdicts, steps=self.steps, names=self.names,
+                        **records)

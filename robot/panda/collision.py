@@ -32,6 +32,7 @@ from models.errors import InvalidInputError
 from planner.constraints.numeric import NumericCallback
 
 from .model import HAND_FRAME, PandaModel
+from .oriented_box import OrientedBox
 
 if TYPE_CHECKING:
     from robot.tasks.panda import PandaTask
@@ -51,12 +52,15 @@ class CollisionBody:
         joint: parent joint index in the reduced model (0: fixed to the world).
         geometry: the FCL shape, expressed in ``placement``.
         placement: the shape's frame in the parent joint's frame.
+        bounds: a box containing the shape, in ``placement`` (the broad phase of
+            :class:`robot.panda.batch_collision.BatchCollisionCheck`).
     """
 
     name: str
     joint: int
     geometry: fcl.CollisionGeometry
     placement: pin.SE3
+    bounds: OrientedBox
 
 
 def srdf_disabled_pairs(srdf_path: str) -> set[frozenset[str]]:
@@ -177,8 +181,9 @@ class CollisionWorld:
                 raise InvalidInputError(f"collision objects of {link} hang from different joints")
             chunks.append(pts)
         return tuple(
-            CollisionBody(name, joint, _convex_hull(np.vstack(chunks)), pin.SE3.Identity())
+            CollisionBody(name, joint, _convex_hull(pts), pin.SE3.Identity(), OrientedBox.around(pts))
             for name, (joint, chunks) in groups.items()
+            for pts in [np.vstack(chunks)]
         )
 
     def _cup_body(self) -> CollisionBody:
@@ -186,9 +191,16 @@ class CollisionWorld:
         hand = model.frames[model.getFrameId(HAND_FRAME)]
         cup = self.task.cup
         shape = fcl.Cylinder(cup.radius, cup.height)  # along its local z = the cup axis, centred
-        return CollisionBody(CUP, int(hand.parentJoint), shape, hand.placement * cup.placement)
+        bounds = OrientedBox(np.zeros(3), np.eye(3), np.array([cup.radius, cup.radius, cup.height / 2]))
+        return CollisionBody(CUP, int(hand.parentJoint), shape, hand.placement * cup.placement, bounds)
 
     # ------------------------------------------------------------------ evaluation
+
+    @property
+    def pair_indices(self) -> tuple[tuple[int, int, bool], ...]:
+        """``(a, b, b_is_obstacle)`` of every pair, in :attr:`pairs` order: indices into :attr:`bodies`
+        and (``b``) :attr:`bodies` or :attr:`obstacles`."""
+        return tuple(self._pairs)
 
     @property
     def n_pairs(self) -> int:

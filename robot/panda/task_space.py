@@ -68,6 +68,7 @@ class CupFeatures:
         self._with_jacobian = ca.Function("cup_features_jacobian", [q], [phi, r, ca.jacobian(y, q)],
                                           {"cse": True})
         self._maps: dict[int, ca.Function] = {}
+        self._jacobian_maps: dict[int, ca.Function] = {}
 
     def _configurations(self, Q) -> np.ndarray:
         Q = np.asarray(Q, dtype=float)
@@ -85,8 +86,19 @@ class CupFeatures:
 
     def evaluate(self, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(φ (4,), r (2,), J (6, 7))`` at one configuration."""
-        phi, r, J = self._with_jacobian(np.asarray(q, dtype=float).reshape(self.nq))
-        return np.array(phi).ravel(), np.array(r).ravel(), np.array(J)
+        phi, r, J = self.evaluate_batch(np.asarray(q, dtype=float).reshape(1, self.nq))
+        return phi[0], r[0], J[0]
+
+    def evaluate_batch(self, Q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Φ (N, 4), r (N, 2), J (N, 6, 7))`` at the ``(N, 7)`` configurations ``Q`` (one CasADi map)."""
+        Q = self._configurations(Q)
+        n = len(Q)
+        if n not in self._jacobian_maps:
+            self._jacobian_maps[n] = self._with_jacobian.map(n)
+        phi, r, J = self._jacobian_maps[n](Q.T)
+        # the map stacks the (6, 7) Jacobians side by side: (6, 7 n)
+        return (phi.full().T.reshape(n, self.dim), r.full().T.reshape(n, 2),
+                J.full().reshape(6, n, self.nq).swapaxes(0, 1))
 
     def velocities(self, Q, U) -> np.ndarray:
         """``(N, 4)`` feature velocities ``J_φ(q_t) u_t`` of joint velocities ``U`` at ``Q``."""
@@ -94,7 +106,8 @@ class CupFeatures:
         U = np.asarray(U, dtype=float)
         if U.shape != Q.shape:
             raise InvalidInputError(f"velocities: U must have the shape of Q {Q.shape}, got {U.shape}")
-        return np.array([self.evaluate(q)[2][: self.dim] @ u for q, u in zip(Q, U)]).reshape(len(Q), self.dim)
+        J = self.evaluate_batch(Q)[2][:, : self.dim]
+        return (J @ U[:, :, None])[..., 0].reshape(len(Q), self.dim)
 
 
 class TaskSpacePolicy:
@@ -129,28 +142,35 @@ class TaskSpacePolicy:
 
     def joint_velocity(self, q, v) -> np.ndarray:
         """``q̇`` (7,) realising the feature velocity ``v`` (4,) at ``q`` while holding the cup upright."""
-        q = np.asarray(q, dtype=float)
-        _, r, J = self.features.evaluate(q)
-        target = np.concatenate([np.asarray(v, dtype=float).reshape(-1), -self.tilt_gain * r])
-        JJt = J @ J.T + self.damping ** 2 * np.eye(J.shape[0])
-        pinv = J.T @ np.linalg.solve(JJt, np.eye(J.shape[0]))
-        null = np.eye(J.shape[1]) - pinv @ J
-        return pinv @ target + null @ (self.posture_gain * (self.posture - q))
+        q = np.asarray(q, dtype=float).reshape(1, self.features.nq)
+        _, r, J = self.features.evaluate_batch(q)
+        return self.joint_velocities(q, np.asarray(v, dtype=float).reshape(1, -1), r, J)[0]
 
-    def _commands(self, Q, V) -> np.ndarray:
+    def joint_velocities(self, Q, V, r, J) -> np.ndarray:
+        """``(N, 7)`` joint velocities realising ``V`` ``(N, 4)`` at ``Q``, given ``r (N, 2)`` and ``J (N, 6, 7)``
+        of :meth:`CupFeatures.evaluate_batch` at ``Q`` (the module docstring's formula, row by row)."""
         V = np.asarray(V, dtype=float)
-        if V.shape != (len(Q), self.features.dim):
+        n, m, nq = len(Q), J.shape[1], self.features.nq
+        if V.shape != (n, self.features.dim):
             raise InvalidInputError(
-                f"the task-space policy must return ({len(Q)}, {self.features.dim}) cup-pose velocities, got {V.shape}")
-        return np.array([self.joint_velocity(q, v) for q, v in zip(Q, V)]).reshape(len(Q), self.features.nq)
+                f"the task-space policy must return ({n}, {self.features.dim}) cup-pose velocities, got {V.shape}")
+        target = np.concatenate([V, -self.tilt_gain * r], axis=1)
+        Jt = J.swapaxes(-1, -2)
+        JJt = J @ Jt + self.damping ** 2 * np.eye(m)
+        pinv = Jt @ np.linalg.solve(JJt, np.broadcast_to(np.eye(m), (n, m, m)))
+        null = np.eye(nq) - pinv @ J
+        posture = self.posture_gain * (self.posture - Q)
+        return (pinv @ target[:, :, None] + null @ posture[:, :, None])[..., 0].reshape(n, nq)
 
     def predict(self, Q) -> np.ndarray:
         Q = self.features._configurations(Q)
-        return self._commands(Q, self.policy.predict(self.features(Q)))
+        Phi, r, J = self.features.evaluate_batch(Q)
+        return self.joint_velocities(Q, self.policy.predict(Phi), r, J)
 
     def sample(self, Q, rng) -> np.ndarray:
         Q = self.features._configurations(Q)
-        return self._commands(Q, self.policy.sample(self.features(Q), rng))
+        Phi, r, J = self.features.evaluate_batch(Q)
+        return self.joint_velocities(Q, self.policy.sample(Phi, rng), r, J)
 
 
 def to_task_space(demonstration, features: CupFeatures):

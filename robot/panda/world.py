@@ -22,6 +22,7 @@ from robot.tasks.panda import HELD_OUT_N, HELD_OUT_SEED
 from .feasibility import feasibility_margin
 from .kinematics import symbolic_fk
 from .model import HAND_FRAME, load_panda
+from .planning_model import ArmPlanningModel
 from .problem import DEFAULTS, panda_problem
 from .rollout import rollout, scene_for, success_rate, world_for
 from .starts import RegionStartSampler, UprightStartSolver
@@ -87,6 +88,7 @@ class PandaWorld:
         self._fk_batch = self._fk.map(_BATCH)
         self.features = CupFeatures(self.panda, task.cup.placement)
         self.policy_space = task.policy_space
+        self._kinematic_model: ArmPlanningModel | None = None
         self.sampler = (RegionStartSampler(task, self.feasibility_margin, self.features)
                         if task.region_of_interest is not None else None)
 
@@ -116,6 +118,18 @@ class PandaWorld:
         if self.policy_space == "task":
             return TaskSpacePolicy(policy, self.features, goal_configuration(self.task))
         return policy
+
+    def kinematic_model(self) -> ArmPlanningModel:
+        """The task's kinematic rollout model (:class:`robot.panda.planning_model.ArmPlanningModel`), built once.
+
+        It simulates a policy in this world's policy space (through :meth:`executable`) from
+        joint configurations; its paths are in the policy's state (:meth:`to_policy_space`'s).
+        """
+        if self._kinematic_model is None:
+            self._kinematic_model = ArmPlanningModel(
+                self.task, self.collision, executable=self.executable,
+                state=self.features if self.policy_space == "task" else None)
+        return self._kinematic_model
 
     def query_problem(self, policy, **options) -> Problem:
         """The task's query problem for ``policy`` on this world's FCL world and exact check.

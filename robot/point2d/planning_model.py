@@ -22,11 +22,11 @@ pins the agreement rate).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from models.errors import InvalidInputError
+from robot.demonstration import Outcomes, RolloutBatch
 from robot.point2d.scene import KV, MAX_TIMESTEP, POINT_MASS, POINT_RADIUS
 from robot.tasks.point2d import Point2DTask
 
@@ -34,32 +34,6 @@ __all__ = ["VERDICTS", "Outcomes", "PointPlanningModel"]
 
 #: Verdict codes of :attr:`Outcomes.verdicts`, in the order of their codes (0 = success).
 VERDICTS = ("success", "collision", "left region", "timeout", "invalid action")
-
-
-@dataclass(frozen=True)
-class Outcomes:
-    """Predicted rollouts from a batch of starts.
-
-    Attributes:
-        starts: ``(N, D)`` starts.
-        verdicts: ``(N,)`` codes into :data:`VERDICTS`.
-        steps: ``(N,)`` control periods executed.
-        paths: per start, the ``(T_i + 1, D)`` visited states (``None`` unless recorded).
-    """
-
-    starts: np.ndarray
-    verdicts: np.ndarray
-    steps: np.ndarray
-    paths: tuple[np.ndarray, ...] | None = None
-
-    @property
-    def success(self) -> np.ndarray:
-        """``(N,)`` mask of the predicted successes."""
-        return self.verdicts == 0
-
-    def reasons(self) -> list[str]:
-        """The verdict of each start by name (``""`` for a success, as in :class:`Rollout`)."""
-        return ["" if v == 0 else VERDICTS[v] for v in self.verdicts]
 
 
 class PointPlanningModel:
@@ -109,35 +83,20 @@ class PointPlanningModel:
                 the policy returns the wrong shape.
         """
         task = self.task
-        X = np.array(starts, dtype=float)
-        if X.ndim != 2 or X.shape[1] != 2 or not np.all(np.isfinite(X)):
-            raise InvalidInputError(f"starts must be a finite (N, 2) array, got shape {X.shape}")
-        max_time = task.rollout.max_time if max_time is None else float(max_time)
-        if not (math.isfinite(max_time) and max_time > 0):
-            raise InvalidInputError(f"max_time must be finite and > 0, got {max_time!r}")
-        n, h, a = len(X), self.substep, self.alpha
+        max_time = task.rollout.max_time if max_time is None else max_time
+        batch = RolloutBatch(starts, 2, VERDICTS, max_time, task.dt)
+        X, h, a = batch.states, self.substep, self.alpha
         V = np.zeros_like(X)
-        verdicts = np.full(n, VERDICTS.index("timeout"))
-        steps = np.zeros(n, dtype=int)
-        active = np.ones(n, dtype=bool)
         paths = [[x.copy()] for x in X] if record else None
         goal, tol, lim = task.goal_position, task.goal_tolerance, task.rollout.max_speed
         lo, hi = task.low, task.high
-        for _ in range(math.ceil(max_time / task.dt - 1e-9)):
-            idx = np.flatnonzero(active)
-            reached = np.linalg.norm(X[idx] - goal, axis=1) <= tol
-            verdicts[idx[reached]] = 0
-            active[idx[reached]] = False
-            idx = idx[~reached]
+        for _ in range(batch.n_steps):
+            idx = batch.running()
+            idx = batch.stop(idx, np.linalg.norm(X[idx] - goal, axis=1) <= tol, "success")
             if len(idx) == 0:
                 break
-            U = np.asarray(policy.predict(X[idx]), dtype=float)
-            if U.shape != (len(idx), 2):
-                raise InvalidInputError(f"policy.predict must return ({len(idx)}, 2), got {U.shape}")
-            bad = ~np.all(np.isfinite(U), axis=1)
-            verdicts[idx[bad]] = VERDICTS.index("invalid action")
-            active[idx[bad]] = False
-            idx, U = idx[~bad], np.clip(U[~bad], -lim, lim)
+            idx, U = batch.commands(policy, idx, 2, "policy.predict")
+            U = np.clip(U, -lim, lim)
             x, v = X[idx], V[idx]
             contact = np.zeros(len(idx), dtype=bool)
             for _ in range(self.n_substeps):
@@ -146,21 +105,12 @@ class PointPlanningModel:
                 x = x + h * v
             contact |= self._contact(x)
             X[idx], V[idx] = x, v
-            steps[idx] += 1
+            batch.steps[idx] += 1
             if record:
                 for j, i in enumerate(idx):
                     paths[i].append(x[j].copy())
-            verdicts[idx[contact]] = VERDICTS.index("collision")
-            active[idx[contact]] = False
-            rest = idx[~contact]
-            out = ~np.all((X[rest] >= lo) & (X[rest] <= hi), axis=1)
-            verdicts[rest[out]] = VERDICTS.index("left region")
-            active[rest[out]] = False
-        idx = np.flatnonzero(active)
-        verdicts[idx[np.linalg.norm(X[idx] - goal, axis=1) <= tol]] = 0
-        return Outcomes(
-            starts=np.array(starts, dtype=float),
-            verdicts=verdicts,
-            steps=steps,
-            paths=tuple(np.array(p) for p in paths) if record else None,
-        )
+            rest = batch.stop(idx, contact, "collision")
+            batch.stop(rest, ~np.all((X[rest] >= lo) & (X[rest] <= hi), axis=1), "left region")
+        idx = batch.running()
+        batch.stop(idx, np.linalg.norm(X[idx] - goal, axis=1) <= tol, "success")
+        return batch.outcomes(paths=tuple(np.array(p) for p in paths) if record else None)

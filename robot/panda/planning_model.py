@@ -1,0 +1,134 @@
+r"""The planner's own model of the Panda task: a kinematic rollout against the FCL world, no MuJoCo.
+
+A query strategy may predict what the current policy does from a start, but
+not ask MuJoCo or the teacher. MuJoCo's joint servos track their target
+``clip(q + dt·u, limits)`` within about a milliradian per period
+(:mod:`robot.panda.rollout`), so the model takes the target as the next state:
+
+.. math::
+    q_{k+1} = \operatorname{clip}\big(q_k + dt\,\operatorname{clip}(u_k, -\dot q_{\max}, \dot q_{\max}),\;
+              q_{\min}, q_{\max}\big), \qquad u_k = \pi(q_k),
+
+with ``π`` the executed joint-velocity policy (the learned policy itself in
+joint space, or it through the IK layer in task space:
+``PandaWorld.executable``), evaluated on the whole batch of still-running
+starts at once. The stopping rules and their order are those of
+:func:`robot.panda.rollout.rollout`: at the start of a period the cup centre
+within ``tolerances.position`` of the target (success); then a non-finite
+command (``"invalid action"``); then the step; then a contact at the state
+reached (some FCL pair of the task's :class:`~robot.panda.collision.CollisionWorld`
+penetrating, :class:`~robot.panda.batch_collision.BatchCollisionCheck`:
+``"collision"``); then the cup tilted beyond ``tolerances.tilt``
+(``"tilted"``); ``"timeout"`` after ``max_time``. The cup pose and the tilt
+come from the same batched forward kinematics as the contacts.
+
+What it leaves out: the servos' lag and MuJoCo's contacts during a period
+(it checks the state at the period's end), and MuJoCo's geometry (a convex
+hull per mesh, where FCL has one per link: the model is the more cautious).
+``tests/panda/test_panda_planning_model.py`` pins the agreement with MuJoCo's verdicts.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Callable
+
+import numpy as np
+
+from models.errors import InvalidInputError
+from robot.demonstration import Outcomes, RolloutBatch
+
+from .batch_collision import BatchCollisionCheck
+from .collision import CollisionWorld
+from .kinematics import tilt
+from .rollout import REASONS
+
+if TYPE_CHECKING:
+    from robot.tasks.panda import PandaTask
+
+__all__ = ["VERDICTS", "ArmPlanningModel"]
+
+#: Verdict codes of :attr:`Outcomes.verdicts` (0 = success, then the MuJoCo rollout's reasons).
+VERDICTS = ("success", *REASONS)
+
+
+class ArmPlanningModel:
+    """Batched kinematic rollouts of a policy on a :class:`~robot.tasks.panda.PandaTask`.
+
+    Args:
+        task: the task (target, tolerances, ``dt``, ``max_time``).
+        collision: the task's collision world.
+        executable: maps a policy in the policy's space to the joint-velocity
+            policy the arm executes (default: the policy itself, joint space).
+        state: maps ``(n, 7)`` configurations to the policy's states, for
+            :attr:`Outcomes.paths` (default: the configurations, joint space).
+    """
+
+    def __init__(self, task: PandaTask, collision: CollisionWorld, *,
+                 executable: Callable | None = None, state: Callable[[np.ndarray], np.ndarray] | None = None):
+        if not isinstance(collision, CollisionWorld):
+            raise InvalidInputError(f"ArmPlanningModel needs a CollisionWorld, got {type(collision).__name__}")
+        self.task = task
+        self.check = BatchCollisionCheck(collision)
+        self.executable = executable
+        self.state = state
+        panda = collision.panda
+        self.lower, self.upper = np.asarray(panda.lower, float), np.asarray(panda.upper, float)
+        self.max_speed = np.asarray(panda.velocity_limit, float)
+        self.nq = int(panda.nq)
+
+    def _cup_error(self, p: np.ndarray) -> np.ndarray:
+        """``(n,)`` distance of the cup centre to the target, from body positions ``p (n, B, 3)``."""
+        return np.linalg.norm(p[:, self.check.poses.cup] - self.task.target.position, axis=1)
+
+    def simulate(self, policy, starts, *, record: bool = False, max_time: float | None = None) -> Outcomes:
+        """Roll ``policy`` out from every row of ``starts`` at once (the module docstring's model).
+
+        Args:
+            policy: the policy in the world's policy space (``predict`` on a batch).
+            starts: ``(N, 7)`` joint configurations (feasible starts: the model does not check them).
+            record: keep every start's visited states (``paths``, in the policy's
+                state) and configurations.
+            max_time: time limit (default ``task.max_time``).
+
+        Returns:
+            :class:`~robot.demonstration.Outcomes` with codes into :data:`VERDICTS`.
+
+        Raises:
+            InvalidInputError: ``starts`` is not a finite ``(N, 7)`` array, ``max_time``
+                is not finite and positive, or the executed policy returns the wrong shape.
+        """
+        task, nq = self.task, self.nq
+        batch = RolloutBatch(starts, nq, VERDICTS, task.max_time if max_time is None else max_time, task.dt)
+        command = policy if self.executable is None else self.executable(policy)
+        Q, cup = batch.states, self.check.poses.cup
+        tol_p, tol_tilt = task.tolerances.position, task.tolerances.tilt
+        history = np.empty((batch.n_steps + 1, len(Q), nq)) if record else None
+        if record:
+            history[0] = Q
+        error = self._cup_error(self.check.poses(Q)[1])
+        for k in range(batch.n_steps):
+            idx = batch.running()
+            idx = batch.stop(idx, error[idx] <= tol_p, "success")
+            if len(idx) == 0:
+                break
+            idx, U = batch.commands(command, idx, nq, "the executed policy")
+            U = np.minimum(np.maximum(U, -self.max_speed), self.max_speed)
+            Q[idx] = np.minimum(np.maximum(Q[idx] + task.dt * U, self.lower), self.upper)
+            batch.steps[idx] += 1
+            if record:
+                history[k + 1, idx] = Q[idx]
+            R, p = self.check.poses(Q[idx])  # one batched FK for the contacts, the cup's error and tilt
+            error[idx] = self._cup_error(p)
+            contact, tilted = self.check.contact(R, p), tilt(R[:, cup]) > tol_tilt
+            rest = batch.stop(idx, contact, "collision")
+            batch.stop(rest, tilted[~contact], "tilted")
+        idx = batch.running()
+        batch.stop(idx, error[idx] <= tol_p, "success")
+        if not record:
+            return batch.outcomes()
+        configurations = tuple(history[: s + 1, i].copy() for i, s in enumerate(batch.steps))
+        paths = configurations
+        if self.state is not None and len(Q):
+            flat = np.asarray(self.state(np.concatenate(configurations)), dtype=float)
+            paths = tuple(np.split(flat, np.cumsum(batch.steps + 1)[:-1]))
+        return batch.outcomes(paths=paths, configurations=configurations)

@@ -1,0 +1,211 @@
+"""The Panda's kinematic planning model against MuJoCo, the batched contact check against FCL's distances."""
+
+from __future__ import annotations
+
+import copy
+import os
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from models import BGMMPolicy, CalibratedTracker, ProductOfExperts
+from models.errors import InvalidInputError
+from robot.panda.batch_collision import BatchCollisionCheck
+from robot.panda.oriented_box import OrientedBox, boxes_overlap
+from robot.panda.planning_model import VERDICTS, ArmPlanningModel
+from robot.panda.world import PandaWorld
+from robot.tasks.loader import task_from_dict
+
+FULL = os.environ.get("ACTIVE_BGMM_FULL") == "1"
+SPACES = ("task", "joint")
+
+
+@pytest.fixture(scope="module")
+def worlds(task):
+    """One world per policy space, on the same task file."""
+    out = {}
+    for space in SPACES:
+        data = copy.deepcopy(task.to_dict())
+        data["policy"] = {"space": space}
+        out[space] = PandaWorld(task_from_dict(data, f"panda_box ({space})"))
+    return out
+
+
+@pytest.fixture(scope="module")
+def demonstrations(worlds):
+    """The teacher's demonstrations from the task's 11 initial starts (joint space, ~20 s)."""
+    world = worlds["task"]
+    return [world.demonstrate(s) for s in world.initial_starts()]
+
+
+@pytest.fixture(scope="module")
+def policies(worlds, demonstrations):
+    """Per space, the loop's executed policy at its first round: BGMM (20 components) x calibrated tracker."""
+    out = {}
+    for space, world in worlds.items():
+        demos = [world.to_policy_space(d) for d in demonstrations]
+        S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
+        policy = BGMMPolicy(world.defaults["n_components"], random_state=0).fit(S, A)
+        out[space] = ProductOfExperts(policy, CalibratedTracker(world.stabilizer()).fit(S, A))
+    return out
+
+
+def _region_starts(world, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.array([world.random_start(rng) for _ in range(n)])
+
+
+@pytest.fixture(scope="module")
+def starts(worlds):
+    """20 region-of-interest starts (the loop's monitor and candidates are drawn the same way)."""
+    return _region_starts(worlds["task"], 20, seed=5)
+
+
+def _agreement(world, policy, starts):
+    pred = world.kinematic_model().simulate(policy, starts).reasons()
+    real = [world.rollout(policy, s).reason for s in starts]
+    verdict = np.mean([p == r for p, r in zip(pred, real)])
+    success = np.mean([(p == "") == (r == "") for p, r in zip(pred, real)])
+    return verdict, success, pred, real
+
+
+@pytest.mark.parametrize("space", SPACES)
+def test_verdicts_agree_with_mujoco_on_20_starts(worlds, policies, starts, space):
+    """Measured: task space 19/20 verdicts (19/20 success vs failure), joint space 18/20 (20/20)."""
+    verdict, success, pred, real = _agreement(worlds[space], policies[space], starts)
+    assert verdict >= 0.9 and success >= 0.9, f"{space}: verdicts {verdict:.0%}, success {success:.0%}\n{pred}\n{real}"
+    assert len(set(real)) >= 2  # not vacuous: several outcomes occur
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not FULL, reason="100 MuJoCo rollouts per space take ~2 min; ACTIVE_BGMM_FULL=1 runs them")
+@pytest.mark.parametrize("space", SPACES)
+def test_verdicts_agree_with_mujoco_on_100_starts(worlds, policies, space):
+    """The pinned rate. Measured on these 100 starts: task space 92 % of the verdicts (93 % success vs
+    failure), joint space 90 % (98 %). The disagreements: FCL's one hull per link (MuJoCo: one per mesh)
+    and the servos' lag on fast commands (the model is kinematic) make the model see contacts MuJoCo
+    does not, and MuJoCo's arm stalls a few millimetres short of the tolerance where the model arrives."""
+    starts = _region_starts(worlds["task"], 100, seed=0)
+    verdict, success, pred, real = _agreement(worlds[space], policies[space], starts)
+    assert verdict >= 0.9 and success >= 0.9, f"{space}: verdicts {verdict:.0%}, success {success:.0%}"
+
+
+@pytest.mark.parametrize("space", SPACES)
+def test_batch_equals_one_by_one(worlds, policies, starts, space):
+    # the policy's batched linear algebra may round the last bit differently with the batch size
+    model = worlds[space].kinematic_model()
+    batch = model.simulate(policies[space], starts[:6], record=True)
+    for i, s in enumerate(starts[:6]):
+        one = model.simulate(policies[space], s[None], record=True)
+        assert one.verdicts[0] == batch.verdicts[i] and one.steps[0] == batch.steps[i]
+        np.testing.assert_allclose(one.configurations[0], batch.configurations[i], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(one.paths[0], batch.paths[i], rtol=0, atol=1e-12)
+
+
+def test_paths_are_in_the_policy_space_and_configurations_follow_the_kinematic_rule(worlds, policies, starts):
+    world = worlds["task"]
+    out = world.kinematic_model().simulate(policies["task"], starts[:3], record=True)
+    panda, dt = world.panda, world.task.dt
+    for i in range(3):
+        Q = out.configurations[i]
+        assert Q.shape == (out.steps[i] + 1, 7) and np.array_equal(Q[0], starts[i])
+        np.testing.assert_allclose(out.paths[i], world.features(Q), atol=1e-12)  # φ(q) of every visited q
+        U = world.executable(policies["task"]).predict(Q[:-1])
+        U = np.clip(U, -panda.velocity_limit, panda.velocity_limit)
+        np.testing.assert_allclose(Q[1:], np.clip(Q[:-1] + dt * U, panda.lower, panda.upper), atol=1e-12)
+    joint = worlds["joint"].kinematic_model().simulate(policies["joint"], starts[:2], record=True)
+    assert all(np.array_equal(p, c) for p, c in zip(joint.paths, joint.configurations))
+
+
+class Constant:
+    """A joint-space policy with one command everywhere."""
+
+    def __init__(self, u):
+        self.u = np.asarray(u, dtype=float)
+
+    def predict(self, X):
+        return np.tile(self.u, (len(X), 1))
+
+
+def test_stopping_rules_on_hand_checkable_motions(worlds, starts):
+    world = worlds["joint"]
+    model, task = world.kinematic_model(), world.task
+    # at the target configuration: success before any step
+    out = model.simulate(Constant(np.zeros(7)), np.array([task.target.configuration]))
+    assert out.reasons() == [""] and out.steps[0] == 0
+    # at rest elsewhere: a timeout after max_time / dt periods, the arm unmoved
+    out = model.simulate(Constant(np.zeros(7)), starts[:2], max_time=0.5, record=True)
+    assert out.reasons() == ["timeout", "timeout"] and list(out.steps) == [10, 10]
+    assert np.array_equal(out.configurations[0][-1], starts[0])
+    # a non-finite command: invalid action, no step
+    out = model.simulate(Constant(np.full(7, np.nan)), starts[:1])
+    assert out.reasons() == ["invalid action"] and out.steps[0] == 0
+    # joint 2 swinging back at its speed limit (the clip): the cup tilts or the arm hits something
+    u = np.zeros(7)
+    u[1] = -10.0
+    out = model.simulate(Constant(u), starts[:1], record=True)
+    assert out.reasons()[0] in ("collision", "tilted")
+    Q = out.configurations[0]
+    np.testing.assert_allclose(np.diff(Q[:, 1])[Q[1:, 1] > world.panda.lower[1]], -task.dt * world.panda.velocity_limit[1])
+    assert VERDICTS[0] == "success" and set(VERDICTS[1:]) == {"collision", "tilted", "timeout", "invalid action"}
+
+
+def test_bad_input(worlds, starts):
+    world = worlds["joint"]
+    model = world.kinematic_model()
+    for bad in (np.zeros((2, 6)), np.zeros(7), np.r_[starts[0][:6], np.nan][None]):
+        with pytest.raises(InvalidInputError, match=r"starts must be a finite \(N, 7\) array"):
+            model.simulate(Constant(np.zeros(7)), bad)
+    with pytest.raises(InvalidInputError, match=r"the executed policy must return \(1, 7\), got \(1, 4\)"):
+        model.simulate(Constant(np.zeros(4)), starts[:1])
+    with pytest.raises(InvalidInputError, match="max_time must be finite and > 0"):
+        model.simulate(Constant(np.zeros(7)), starts[:1], max_time=0.0)
+    with pytest.raises(InvalidInputError, match="needs a CollisionWorld"):
+        ArmPlanningModel(world.task, "world")
+    # task space: a policy acting in the wrong space is refused by the IK layer
+    with pytest.raises(InvalidInputError, match=r"\(1, 4\) cup-pose velocities, got \(1, 7\)"):
+        worlds["task"].kinematic_model().simulate(Constant(np.zeros(7)), starts[:1])
+    assert world.kinematic_model() is model  # built once per world
+
+
+def test_batched_contact_check_equals_fcl_signed_distances(worlds):
+    world = worlds["joint"]
+    task, collision = world.task, world.collision
+    check = BatchCollisionCheck(collision)
+    rng = np.random.default_rng(0)
+    # perturbed starts (many near the box, the post and the table) and uniform configurations
+    Q = np.concatenate([task.starts[rng.integers(len(task.starts), size=150)] + rng.normal(0, 0.3, (150, 7)),
+                        rng.uniform(task.low, task.high, (50, 7))])
+    Q = np.clip(Q, world.panda.lower, world.panda.upper)
+    D = np.array([collision.distances(q) for q in Q])
+    assert 0.1 < np.mean((D < 0).any(axis=1)) < 0.9  # both kinds occur
+    np.testing.assert_array_equal(check(Q), (D < 0).any(axis=1))
+    # the broad phase never drops a penetrating pair
+    R, p = check.poses(Q)
+    assert np.all(check.candidates(R, p)[D < 0])
+
+
+def test_boxes_overlap_against_a_linear_program():
+    """Two boxes intersect iff some x satisfies |A_iᵀ(x − c_i)| ≤ e_i for both (an LP feasibility problem)."""
+    rng = np.random.default_rng(1)
+    n, found = 300, []
+    C1, C2 = rng.normal(0, 0.25, (n, 3)), rng.normal(0, 0.25, (n, 3))
+    E1, E2 = rng.uniform(0.02, 0.4, (n, 3)), rng.uniform(0.02, 0.4, (n, 3))
+    A1 = np.linalg.qr(rng.normal(size=(n, 3, 3)))[0]
+    A2 = np.linalg.qr(rng.normal(size=(n, 3, 3)))[0]
+    A2[: n // 4] = A1[: n // 4]  # parallel faces and edges: the degenerate cross axes
+    got = boxes_overlap(C1, A1, E1, C2, A2, E2)
+    for k in range(n):
+        G = np.vstack([A1[k].T, -A1[k].T, A2[k].T, -A2[k].T])
+        h = np.concatenate([E1[k] + A1[k].T @ C1[k], E1[k] - A1[k].T @ C1[k],
+                            E2[k] + A2[k].T @ C2[k], E2[k] - A2[k].T @ C2[k]])
+        found.append(linprog(np.zeros(3), A_ub=G, b_ub=h, bounds=[(None, None)] * 3).status == 0)
+    np.testing.assert_array_equal(got, found)
+    assert 0.2 < np.mean(found) < 0.8
+    # the box around points contains them
+    P = rng.normal(0, [0.3, 0.1, 0.05], (200, 3)) @ A1[0].T
+    box = OrientedBox.around(P)
+    assert np.all(np.abs((P - box.centre) @ box.axes) <= box.half + 1e-12)
+    with pytest.raises(InvalidInputError, match="orthonormal"):
+        OrientedBox(np.zeros(3), 2 * np.eye(3), np.ones(3))
