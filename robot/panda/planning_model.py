@@ -69,6 +69,7 @@ class ArmPlanningModel:
             raise InvalidInputError(f"ArmPlanningModel needs a CollisionWorld, got {type(collision).__name__}")
         self.task = task
         self.check = BatchCollisionCheck(collision)
+        self._cup = self.check.poses.cup
         self.executable = executable
         self.state = state
         panda = collision.panda
@@ -78,7 +79,7 @@ class ArmPlanningModel:
 
     def _cup_error(self, p: np.ndarray) -> np.ndarray:
         """``(n,)`` distance of the cup centre to the target, from body positions ``p (n, B, 3)``."""
-        return np.linalg.norm(p[:, self.check.poses.cup] - self.task.target.position, axis=1)
+        return np.linalg.norm(p[:, self._cup] - self.task.target.position, axis=1)
 
     def simulate(self, policy, starts, *, record: bool = False, max_time: float | None = None) -> Outcomes:
         """Roll ``policy`` out from every row of ``starts`` at once (the module docstring's model).
@@ -100,7 +101,7 @@ class ArmPlanningModel:
         task, nq = self.task, self.nq
         batch = RolloutBatch(starts, nq, VERDICTS, task.max_time if max_time is None else max_time, task.dt)
         command = policy if self.executable is None else self.executable(policy)
-        Q, cup = batch.states, self.check.poses.cup
+        Q, cup = batch.states, self._cup
         tol_p, tol_tilt = task.tolerances.position, task.tolerances.tilt
         history = np.empty((batch.n_steps + 1, len(Q), nq)) if record else None
         if record:
