@@ -28,7 +28,8 @@ from .mixtures import StudentTMixture
 
 __all__ = ["BGMMPolicy", "predictive_from_sklearn"]
 
-#: Refits with ``reg_covar`` ×100 each when sklearn reports collapsed components.
+#: Refits with ``reg_covar`` ×100 each (and, without a given ``covariance_prior``, the data covariance
+#: + ``reg_covar``·I as the Wishart scale) when sklearn reports collapsed components.
 _REG_RETRIES = 2
 
 
@@ -139,9 +140,10 @@ class BGMMPolicy:
             )
         dof_prior = d + 1.0 if self.degrees_of_freedom_prior is None else self.degrees_of_freedom_prior
         reg = float(self.reg_covar)
+        covariance_prior = self.covariance_prior
         for attempt in range(_REG_RETRIES + 1):
             try:
-                bgmm = self._fit_sklearn(data, dof_prior, reg)
+                bgmm = self._fit_sklearn(data, dof_prior, reg, covariance_prior)
                 break
             except ValueError as exc:  # sklearn: "some components have ill-defined empirical covariance"
                 if "ill-defined empirical covariance" not in str(exc):
@@ -151,6 +153,11 @@ class BGMMPolicy:
                         f"the BGMM fit failed with collapsed components even with reg_covar = {reg:g} "
                         f"({n} samples of dimension {d}; are the demonstrations degenerate?)") from None
                 reg *= 100.0  # a collapsed (e.g. constant) demonstration: regularise the covariances more
+                if self.covariance_prior is None:
+                    # sklearn's default Wishart scale is the data's covariance, singular when the data lie
+                    # on a subspace (one straight demonstration at constant speed); an almost empty
+                    # component then keeps it as its covariance whatever reg_covar is
+                    covariance_prior = np.atleast_2d(np.cov(data.T)) + reg * np.eye(d)
         self.reg_covar_used_ = reg
         self.bgmm_ = bgmm
         self.predictive_, self.kept_components_ = predictive_from_sklearn(bgmm, self.prune_dof)
@@ -160,7 +167,8 @@ class BGMMPolicy:
         self._conditioner = TMixtureConditioner(self.predictive_, self.n_states_)
         return self
 
-    def _fit_sklearn(self, data: np.ndarray, dof_prior: float, reg_covar: float) -> BayesianGaussianMixture:
+    def _fit_sklearn(self, data: np.ndarray, dof_prior: float, reg_covar: float,
+                     covariance_prior) -> BayesianGaussianMixture:
         bgmm = BayesianGaussianMixture(
             n_components=self.n_components,
             covariance_type="full",
@@ -169,7 +177,7 @@ class BGMMPolicy:
             mean_precision_prior=self.mean_precision_prior,
             mean_prior=self.mean_prior,
             degrees_of_freedom_prior=dof_prior,
-            covariance_prior=self.covariance_prior,
+            covariance_prior=covariance_prior,
             max_iter=self.max_iter,
             n_init=self.n_init,
             tol=self.tol,

@@ -333,3 +333,15 @@ def test_the_monitor_trace_is_kept_across_a_restore():
     other = ActiveLearner(Point2DWorld(task), strategy="staged", seed=0, monitor_q=False, monitor_starts=40)
     other.restore(learner.state())
     assert other.monitor_trace == learner.monitor_trace
+
+
+def test_a_random_layout_whose_data_covariance_is_singular_now_fits():
+    """Found by hypothesis (seed 1717): the two demonstrations' joint data lie on a 3-D subspace, so
+    sklearn's default Wishart scale (their covariance) is singular and an almost empty component
+    kept it whatever reg_covar was; the retry now also regularises that scale (models.BGMMPolicy)."""
+    task = _random_task(1717)
+    learner, res = _queries(task, "random", k=2, seed=1717 % 7)
+    data = np.hstack(learner._data())
+    assert np.linalg.eigvalsh(np.cov(data.T))[0] < 1e-12  # the degenerate case itself
+    assert learner.policy.reg_covar_used_ > learner.policy.reg_covar
+    assert all(_feasible(task, x) for x in res.queries)
