@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Mapping, Protocol
@@ -68,8 +70,12 @@ DEFAULT_WITHOUT_MODEL = "random"
 
 
 def default_strategy(world) -> str:
-    """:data:`planner.strategies.DEFAULT_STRATEGY` where the world (or its class) has a planning model,
+    """The world's own measured default (``world.defaults["strategy"]``) if it names one; else
+    :data:`planner.strategies.DEFAULT_STRATEGY` where the world (or its class) has a planning model,
     else :data:`DEFAULT_WITHOUT_MODEL`."""
+    own = (getattr(world, "defaults", None) or {}).get("strategy")
+    if own is not None:
+        return own
     has_model = callable(getattr(world, "planning_model", None))
     return DEFAULT_STRATEGY if has_model or not STRATEGIES[DEFAULT_STRATEGY].needs_model else DEFAULT_WITHOUT_MODEL
 
@@ -144,7 +150,8 @@ class ActiveLearner:
         batch: demonstrations per round (the strategy's first ``batch`` servable queries).
         stabilizer: one of :data:`STABILIZERS`.
         stop_at: the stopping rule's threshold on the monitor.
-        monitor_starts: size of the fixed region-prior sample of the monitor.
+        monitor_starts: size of the fixed region-prior sample of the monitor (default
+            ``world.defaults["monitor_starts"]``, else 200).
         evaluate: ``policy -> held-out success`` (default ``world.success_rate``).
         monitor_q: fit ``q`` every round even when the strategy does not need it
             (its ``H2(q)`` is then recorded; ``False`` records ``None`` and saves the q fit).
@@ -171,7 +178,7 @@ class ActiveLearner:
         batch: int = 1,
         stabilizer: str = "auto",
         stop_at: float = 0.95,
-        monitor_starts: int = 200,
+        monitor_starts: int | None = None,
         evaluate: Callable | None = None,
         monitor_q: bool = True,
         problem_options: dict | None = None,
@@ -183,7 +190,12 @@ class ActiveLearner:
             strategy = default_strategy(world)
         if isinstance(strategy, str):
             strategy = STRATEGY_ALIASES.get(strategy, strategy)
-        self.strategy = make_strategy(strategy, **(strategy_options or {}))
+        strategy_options = dict(strategy_options or {})
+        kind_candidates = (getattr(world, "defaults", None) or {}).get("n_candidates")
+        if (kind_candidates is not None and isinstance(strategy, str) and "n_candidates" not in strategy_options
+                and strategy in STRATEGIES and "n_candidates" in inspect.signature(STRATEGIES[strategy]).parameters):
+            strategy_options["n_candidates"] = kind_candidates  # the kind's count unless given
+        self.strategy = make_strategy(strategy, **strategy_options)
         if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
             raise InvalidInputError(f"batch (demonstrations per round) must be an integer >= 1, got {batch!r}")
         if stabilizer not in STABILIZERS:
@@ -214,6 +226,8 @@ class ActiveLearner:
         self.monitor = None
         if self.model is not None:
             mrng = np.random.default_rng([self.seed, 11])
+            if monitor_starts is None:
+                monitor_starts = defaults.get("monitor_starts", 200)
             self.monitor = np.array([world.random_start(mrng) for _ in range(int(monitor_starts))])
         self.policy = BGMMPolicy(n_components, random_state=self.seed, **(policy_options or {}))
         if demonstrations is None:

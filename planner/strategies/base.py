@@ -52,6 +52,12 @@ class QueryContext:
     demonstrated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     monitor: tuple[float, ...] = ()
 
+    def demonstrated_starts(self, dim: int) -> np.ndarray:
+        """:attr:`demonstrated` where it lives in the starts' space (``dim`` columns), else ``(0, dim)``: a
+        task-space policy's states are not the joint configurations the Panda's starts are."""
+        d = np.asarray(self.demonstrated, dtype=float)
+        return d if d.ndim == 2 and d.shape[1] == dim else np.zeros((0, dim))
+
 
 @dataclass(frozen=True)
 class StrategyResult:

@@ -101,8 +101,9 @@ class CoverageStrategy(QueryStrategy):
         if len(picks) < n:  # nothing (more) to repair: fall back as the module docstring says
             span = np.asarray(context.high) - np.asarray(context.low)
             ref = [scaled[picks]]
-            if len(context.demonstrated):
-                ref.append((np.asarray(context.demonstrated) - context.low) / span)
+            demonstrated = context.demonstrated_starts(C.shape[1])
+            if len(demonstrated):
+                ref.append((demonstrated - context.low) / span)
             left = np.setdiff1d(np.arange(len(C)), picks)
             X = C[left[farthest_first(scaled[left], np.concatenate(ref), n - len(picks))]]
             info["fallback"] = "farthest from the demonstrations"

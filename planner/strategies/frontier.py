@@ -47,9 +47,7 @@ class FrontierStrategy(SpreadRolloutStrategy):
         C, X = self._candidates(context)
         fail = ~np.asarray(context.model.simulate(context.rollout_policy, C).success, dtype=bool)
         span = np.asarray(context.high, dtype=float) - np.asarray(context.low, dtype=float)
-        demonstrated = np.asarray(context.demonstrated, dtype=float)
-        if demonstrated.ndim != 2 or demonstrated.shape[1] != C.shape[1]:  # none, or in another space than the starts
-            demonstrated = np.zeros((0, C.shape[1]))
+        demonstrated = context.demonstrated_starts(C.shape[1])
         info = {"predicted_success": float(np.mean(~fail)), "fallback": None}
         n = k + self.fallbacks
         if not fail.any():  # nothing to repair: farthest from the demonstrations

@@ -25,8 +25,12 @@ __all__ = ["DEFAULTS", "panda_problem"]
 #: The Panda's runs stop at 100 iterations (converged runs take 25-100; the few
 #: that wander to 200 cost a whole core for 1.7 s) and at tolerance 1e-6.
 #: Measured trade-offs in README.md.
+#: The loop's settings of this kind: its default strategy (``random``: the only one measured ahead of
+#: the paper's rule on the Panda, README), the monitor's fixed starts and the rollout strategies'
+#: candidates per round (a region-of-interest start costs ~0.19 s of IK, a kinematic rollout ~14 ms).
 DEFAULTS = {"n_components": 20, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
-            "solver_options": {"tol": 1e-6, "max_iter": 100}}
+            "solver_options": {"tol": 1e-6, "max_iter": 100},
+            "strategy": "random", "monitor_starts": 40, "n_candidates": 40}
 
 
 def panda_problem(task, policy, beta: float = 1.0, limit_sigma: float = 0.05, upright_sigma: float | None = None,

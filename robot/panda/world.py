@@ -119,6 +119,10 @@ class PandaWorld:
             return TaskSpacePolicy(policy, self.features, goal_configuration(self.task))
         return policy
 
+    def planning_model(self) -> ArmPlanningModel:
+        """The planning model of the loop's rollout strategies and monitor: :meth:`kinematic_model`."""
+        return self.kinematic_model()
+
     def kinematic_model(self) -> ArmPlanningModel:
         """The task's kinematic rollout model (:class:`robot.panda.planning_model.ArmPlanningModel`), built once.
 

@@ -209,3 +209,21 @@ def test_boxes_overlap_against_a_linear_program():
     assert np.all(np.abs((P - box.centre) @ box.axes) <= box.half + 1e-12)
     with pytest.raises(InvalidInputError, match="orthonormal"):
         OrientedBox(np.zeros(3), 2 * np.eye(3), np.ones(3))
+
+
+@pytest.mark.parametrize("name", ["rollout_uncertainty", "frontier", "coverage"])
+def test_rollout_strategies_run_on_the_panda_with_its_planning_model(worlds, demonstrations, name):
+    """The loop uses the kinematic model on the Panda: the monitor, ``auto``'s choice and the rollout
+    strategies; every query is an admissible start; the kind's default stays ``random`` (measured)."""
+    from planner.loop import ActiveLearner, default_strategy
+
+    world = worlds["task"]
+    assert default_strategy(world) == "random"
+    learner = ActiveLearner(world, strategy=name, seed=0, monitor_q=False, monitor_starts=8,
+                            demonstrations=list(demonstrations), evaluate=lambda policy: 0.0)
+    assert learner.strategy.n_candidates == world.defaults["n_candidates"]
+    assert 0.0 <= learner.predicted_success() <= 1.0 and learner.stabilizer_used in ("calibrated", "fixed")
+    _, res = learner.propose(2)
+    assert len(res.queries) >= 2 and 0.0 <= res.info["predicted_success"] <= 1.0
+    for q in res.queries:
+        assert world.feasibility_margin(q) >= 0.0
