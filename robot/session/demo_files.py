@@ -99,7 +99,7 @@ class DemonstrationReader:
 
     Args:
         task: the task (``state_dim``, ``action_dim``, ``low``, ``high``, ``dt`` and,
-            where it has obstacles, ``clearance(x)``).
+            where it has obstacles, ``clearance(X)``: the rectangles for the 2D task, the FCL world for the Panda).
         tolerance: how far a state may lie outside the region or inside an obstacle
             (in state units; recorded data are noisy).
     """

@@ -111,3 +111,18 @@ def test_render_writes_a_png(model, task, tmp_path):
     overlay = render_configurations(model, task.starts[:2], tmp_path / "overlay.png", mode="overlay",
                                     width=160, height=120)
     assert overlay.stat().st_size > 1000
+
+
+def test_a_recorded_panda_demonstration_in_collision_is_refused_naming_the_row(task, tmp_path):
+    """Recorded joint-space files are checked against the FCL world like the 2D ones against the rectangles."""
+    from robot.session.demo_files import DemonstrationFileError, DemonstrationReader, npz_bytes
+
+    q0 = np.asarray(task.starts[0], dtype=float)
+    deep = np.array([0.0, 1.7, 0.0, -0.3, 0.0, 1.0, 0.7])  # the hand 12 cm into the table
+    assert task.clearance(np.vstack([q0, deep])).tolist() == pytest.approx([task.clearance(q0[None])[0], -0.1193], abs=1e-3)
+    states = np.vstack([q0, q0 + 0.01, deep])
+    (tmp_path / "arm.npz").write_bytes(npz_bytes(states, np.zeros((3, 7))))
+    with pytest.raises(DemonstrationFileError, match=r"arm.npz: row 2: .*inside an obstacle \(signed distance -0.119"):
+        DemonstrationReader(task).read(tmp_path / "arm.npz")
+    (tmp_path / "ok.npz").write_bytes(npz_bytes(states[:2], np.zeros((2, 7))))
+    assert DemonstrationReader(task).read(tmp_path / "ok.npz").demonstration.states.shape == (2, 7)
