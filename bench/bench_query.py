@@ -71,8 +71,12 @@ def make_world(task):
     return registry_make_world(task, seed=SEED)
 
 
-def fit_policy(policy: BGMMPolicy, demos) -> float:
+def fit_policy(policy: BGMMPolicy, demos, world=None) -> float:
+    """Seconds of fitting ``policy`` to ``demos`` as the loop does: in the world's policy space
+    (its optional ``to_policy_space``, e.g. the Panda's cup-pose features), conversion included."""
     t0 = time.perf_counter()
+    convert = getattr(world, "to_policy_space", None)
+    demos = [convert(d) for d in demos] if convert is not None else demos
     policy.fit(np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos]))
     return time.perf_counter() - t0
 
@@ -199,7 +203,7 @@ def one_repeat(task, world, demos, args) -> dict:
     t: dict[str, float] = {}
     info: dict = {"notes": []}
     policy = BGMMPolicy(DEFAULTS[kind]["n_components"], random_state=SEED)
-    t["fit"] = fit_policy(policy, demos)
+    t["fit"] = fit_policy(policy, demos, world)
     problem, planner, t["build_problem"], t["planner_wall"] = build_planner(task, world, policy)
     t["build_seconds"] = planner.build_seconds
     t["build"] = t["build_problem"] + t["planner_wall"]
@@ -240,7 +244,7 @@ def one_repeat(task, world, demos, args) -> dict:
         new_demos = demos
     else:
         new_demos = demos + [demo]
-    t["warm_fit"] = fit_policy(policy, new_demos)
+    t["warm_fit"] = fit_policy(policy, new_demos, world)
     warm = planner.plan(n_queries=3, init_q=res.q, round_index=1)
     for k in ("q_fit", "multistart", "select"):
         t["warm_" + k] = warm.timings[k]
