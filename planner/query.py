@@ -190,6 +190,7 @@ class QueryPlanner:
             seed=seed,
             n_params=self.target.n_params,
             batch_log_target=self.target.batch_function(n_components * n_draws, threads=self._batch_threads(n_components * n_draws)),
+            target_value_and_gradient=self.target.value_and_gradient,
             **(qfit_options or {}),
         )
         self.n_components = int(n_components)

@@ -84,6 +84,18 @@ class Target:
             total = total + r
         return ca.Function("log_target_batch", [X, p], [total], ["X", "p"], ["log_target"])
 
+    def value_and_gradient(self, X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(log p̃ (N,), ∇_x log p̃ (D, N))`` at the columns of ``X (D, N)``: the terms'
+        :meth:`~planner.terms.base.Term.value_and_gradient`, summed (the q fit's objective evaluates this)."""
+        X = np.asarray(X, dtype=float)
+        p = np.asarray(p, dtype=float).reshape(-1)
+        value, grad = np.zeros(X.shape[1]), np.zeros(X.shape)
+        for i, t in enumerate(self.terms):
+            v, g = t.value_and_gradient(X, p[self._offsets[i] : self._offsets[i + 1]])
+            value += v
+            grad += g
+        return value, grad
+
     @property
     def n_params(self) -> int:
         return int(self._offsets[-1])

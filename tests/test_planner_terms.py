@@ -366,3 +366,59 @@ def test_bounds_of_another_dimension_than_the_policy_are_refused():
         QueryPlanner([InformationDensity(policy)], [], [-1, -1, -1], [1, 1, 1])
     with pytest.raises(InvalidInputError, match="'region_prior' is defined on 2-dimensional points"):
         Target([RegionPrior([-1, -1], [1, 1])], dim=3)
+
+
+def _casadi_value_and_gradient(term, X):
+    """The term's CasADi batch expression and CasADi's reverse-mode gradient (the path the closed form replaced)."""
+    Xs, ps = ca.MX.sym("X", *X.shape), ca.MX.sym("p", term.n_params)
+    row = term.batch_expression(Xs, ps)
+    value, grad = ca.Function("ref", [Xs, ps], [row, ca.gradient(ca.sum2(row), Xs)])(X, term.parameters())
+    return np.asarray(value).ravel(), np.asarray(grad)
+
+
+@pytest.mark.parametrize("part", ["epistemic", "aleatoric", "total"])
+def test_information_density_closed_form_gradient_equals_casadi_and_finite_differences(policy_xu, part):
+    """``InformationDensity.value_and_gradient`` (numpy, reverse mode by hand) against CasADi's AD of
+    ``batch_expression`` to 1e-10 (measured: 2e-15 values, 2e-13 gradients), and against central
+    differences of the numpy ``renyi2`` (measured 1e-8; bound 1e-6)."""
+    term = InformationDensity(policy_xu, part=part)
+    X = np.random.default_rng(11).uniform(-2, 2, (2, 40))
+    value, grad = term.value_and_gradient(X, term.parameters())
+    ref_value, ref_grad = _casadi_value_and_gradient(term, X)
+    np.testing.assert_allclose(value, ref_value, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-10 * max(1.0, np.abs(ref_grad).max()))
+    np.testing.assert_allclose(value, renyi2(policy_xu.condition(X.T).moment_matched(part)), atol=1e-10)
+    h = 1e-6
+    fd = np.stack([(renyi2(policy_xu.condition((X + h * e[:, None]).T).moment_matched(part))
+                    - renyi2(policy_xu.condition((X - h * e[:, None]).T).moment_matched(part))) / (2 * h)
+                   for e in np.eye(2)])
+    np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-6)
+
+
+def test_information_density_closed_form_with_many_actions_and_padding():
+    """Du = 9 (two product blocks in the log-determinant) and a policy with fewer components than the term's."""
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-1, 1, (200, 3))
+    U = np.column_stack([np.sin((i + 1) * X[:, i % 3]) for i in range(9)]) + 0.05 * rng.normal(size=(200, 9))
+    term = InformationDensity(BGMMPolicy(6, random_state=0).fit(X, U))
+    Xq = rng.uniform(-1.5, 1.5, (3, 25))
+    value, grad = term.value_and_gradient(Xq, term.parameters())
+    ref_value, ref_grad = _casadi_value_and_gradient(term, Xq)
+    np.testing.assert_allclose(value, ref_value, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-10 * max(1.0, np.abs(ref_grad).max()))
+
+
+def test_target_value_and_gradient_equals_casadi_for_every_term_kind(policy_xu):
+    """Target.value_and_gradient: the closed form, the default CasADi one (region prior, an expression
+    term) and a mapped term (chain rule through the feature map's Jacobian), against ``evaluate``/``gradient``."""
+    from planner.terms import MappedTerm
+
+    z = ca.SX.sym("z", 2)
+    phi = ca.Function("phi", [z], [ca.vertcat(z[0] + 0.3 * ca.sin(z[1]), z[1] - 0.2 * z[0] ** 2)])
+    terms = [MappedTerm(InformationDensity(policy_xu), phi, name="density@phi"), RegionPrior([-1, -1], [1, 1]),
+             ExpressionTerm(lambda x: -ca.sumsqr(x) * ca.cos(x[0]), name="wavy")]
+    target = Target(terms, dim=2)
+    X = np.random.default_rng(3).uniform(-1.5, 1.5, (30, 2))
+    value, grad = target.value_and_gradient(X.T, target.parameters())
+    np.testing.assert_allclose(value, target.evaluate(X), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(grad, target.gradient(X).T, rtol=0, atol=1e-10 * max(1.0, np.abs(grad).max()))

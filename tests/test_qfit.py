@@ -384,3 +384,55 @@ def test_batch_target_gives_the_same_fit_as_the_point_target():
         np.testing.assert_allclose(b.q.means, a.q.means, atol=1e-6)
     with pytest.raises(InvalidInputError, match="batch_log_target"):
         ReverseKLFit(f, 2, n_components=2, n_draws=4, bounds=BOX, batch_log_target=batch)
+
+
+def test_closed_form_kl_and_gradient_equal_the_casadi_graph():
+    """MixtureKL (numpy) against the SX graph ``mixture_terms`` it replaced in the limited-memory fit and
+    CasADi's AD of it, on a non-quadratic target, to 1e-10 (measured: 1e-14); several K, D, N incl. K = 1."""
+    from planner.qfit.draws import moment_matched_draws
+    from planner.qfit.layout import Layout
+    from planner.qfit.mixture_kl import MixtureKL
+    from planner.qfit.objective import mixture_terms
+
+    for d, k, n in [(2, 6, 8), (7, 10, 8), (3, 1, 5), (4, 3, 3)]:
+        rng = np.random.default_rng(d + k)
+        layout, eps = Layout(d, k), moment_matched_draws(rng, k, d, n)
+        A = rng.normal(size=(d, d))
+        prec = A @ A.T
+        ws = ca.SX.sym("w", layout.n_w)
+        Xs, coef, elogq = mixture_terms(layout, eps)(ws)
+        f_sym = -0.5 * ca.sum1(Xs * ca.mtimes(ca.DM(prec), Xs)) + ca.sin(Xs[0, :])
+        kl = elogq - ca.dot(coef, f_sym)
+        ref = ca.Function("ref", [ws], [kl, ca.gradient(kl, ws), Xs])
+        closed = MixtureKL(layout, eps)
+        for _ in range(3):
+            w = rng.normal(scale=0.5, size=layout.n_w)
+            ref_kl, ref_grad, ref_X = (np.asarray(v) for v in ref(w))
+            X = closed.points(w)
+            f, g = -0.5 * np.sum(X * (prec @ X), axis=0) + np.sin(X[0]), -(prec @ X)
+            g[0] += np.cos(X[0])
+            value, grad = closed.value_and_gradient(w, f, g)
+            np.testing.assert_allclose(X, ref_X, rtol=0, atol=1e-12)
+            assert value == pytest.approx(ref_kl.item(), abs=1e-10)
+            assert closed.value(w, f) == pytest.approx(value, abs=1e-12)
+            np.testing.assert_allclose(grad, ref_grad.ravel(), rtol=0, atol=1e-10)
+
+
+def test_limited_memory_fit_with_a_numpy_target_equals_the_casadi_target():
+    """The planner's numpy ``target_value_and_gradient`` and the default (log_target mapped, CasADi
+    gradient) give the same L-BFGS-B iterates."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 2)
+    f = ca.Function("moving", [x, p], [-ca.sumsqr(x - p) + 0.2 * ca.cos(3 * x[1])])
+
+    def numpy_fg(X, pv):
+        value = -np.sum((X - pv[:, None]) ** 2, axis=0) + 0.2 * np.cos(3 * X[1])
+        grad = -2 * (X - pv[:, None])
+        grad[1] -= 0.6 * np.sin(3 * X[1])
+        return value, grad
+
+    a = ReverseKLFit(f, 2, n_components=2, n_draws=8, seed=1, bounds=BOX, hessian="limited-memory").fit([0.3, -0.2])
+    b = ReverseKLFit(f, 2, n_components=2, n_draws=8, seed=1, bounds=BOX, hessian="limited-memory",
+                     target_value_and_gradient=numpy_fg).fit([0.3, -0.2])
+    assert b.kl == pytest.approx(a.kl, abs=1e-10)
+    assert b.iterations == a.iterations
+    np.testing.assert_allclose(b.q.means, a.q.means, atol=1e-8)

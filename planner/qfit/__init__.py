@@ -45,8 +45,14 @@ Two optimisers, by ``hessian``:
   ``Maximum_Iterations_Exceeded``, ``Search_Direction_Becomes_Too_Small``)
   is accepted; any other status (``Invalid_Number_Detected``, restoration
   failure, ...) raises :class:`~models.errors.SolverError` naming it.
-* ``"limited-memory"``: scipy's L-BFGS-B on the objective and its gradient
-  (one CasADi call for both). Every termination is accepted (converged,
+* ``"limited-memory"``: scipy's L-BFGS-B on the objective and its gradient,
+  both in closed form (:class:`~planner.qfit.mixture_kl.MixtureKL`, numpy, batched over
+  the draws and components) on the target's values and gradients at the draws (the
+  planner's :meth:`~planner.target.Target.value_and_gradient`: the information density's
+  own numpy closed form, CasADi's for the other terms). It replaced one CasADi graph of the
+  whole objective and its reverse-mode gradient (same values and gradients to 1e-14, the
+  same iterates; Panda fit 3.34 s → 1.61 s and construction 6.4 s → 0.5 s on the shared
+  machine, medians of 5). Every termination is accepted (converged,
   iteration limit, a line search that cannot progress); a non-finite
   objective or gradient raises :class:`~models.errors.SolverError`.
 
@@ -78,7 +84,8 @@ shared 2-core machine):
 dimensions (and when the target has second derivatives) and L-BFGS-B above.
 Modules: :mod:`~planner.qfit.layout` (the decision vector and its bounds),
 :mod:`~planner.qfit.draws` (the fixed standardised draws),
-:mod:`~planner.qfit.objective` (the fixed-draw KL and its chain-rule Hessian),
+:mod:`~planner.qfit.objective` (the fixed-draw KL as a CasADi graph and its chain-rule Hessian, for IPOPT),
+:mod:`~planner.qfit.mixture_kl` (the fixed-draw KL and its gradient in closed form, for L-BFGS-B),
 :mod:`~planner.qfit.checks` (validation of the arguments),
 :mod:`~planner.qfit.solvers` (one IPOPT or L-BFGS-B phase),
 :mod:`~planner.qfit.result` (:class:`QFitResult`) and :mod:`~planner.qfit.fit`

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
@@ -16,6 +16,7 @@ from models.mixtures import GaussianMixture
 from .checks import check_box, check_init, check_p, validate_batch, validate_target
 from .draws import moment_matched_draws
 from .layout import LOGIT_RANGE, Layout
+from .mixture_kl import MixtureKL
 from .objective import chain_rule_hessian, mixture_terms
 from .result import QFitResult
 from .solvers import ipopt_phase, lbfgsb_phase
@@ -67,6 +68,11 @@ class ReverseKLFit:
             vectorised MX graph instead of K·N copies of the point function
             (the exact Hessian still comes from ``log_target``, see
             :func:`~planner.qfit.objective.chain_rule_hessian`).
+        target_value_and_gradient: Optional ``(X (dim, K·N), p) -> (f (K·N,), ∇_x f (dim, K·N))``
+            in numpy (e.g. :meth:`planner.target.Target.value_and_gradient`). The
+            limited-memory fit evaluates its objective and gradient as the closed form of
+            :class:`~planner.qfit.mixture_kl.MixtureKL` on these; when ``None``, on
+            ``log_target`` mapped over the draws and its CasADi gradient.
 
     Attributes:
         hessian: The resolved Hessian mode (``"auto"`` replaced).
@@ -92,6 +98,7 @@ class ReverseKLFit:
         free_weights: bool = True,
         tol: float = 1e-6,
         batch_log_target: ca.Function | None = None,
+        target_value_and_gradient: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
     ) -> None:
         t0 = time.perf_counter()
         if not isinstance(dim, (int, np.integer)) or dim < 1:
@@ -116,6 +123,9 @@ class ReverseKLFit:
         self.seed = int(seed)
         self.n_params = validate_target(log_target, self.dim, n_params)
         self._batch = validate_batch(batch_log_target, self.dim, self.n_components * self.n_draws, self.n_params)
+        if target_value_and_gradient is not None and not callable(target_value_and_gradient):
+            raise InvalidInputError("target_value_and_gradient must be a callable (X, p) -> (values, gradients)")
+        self._target_fg = target_value_and_gradient
         self.min_std = float(min_std)
         self.free_weights = bool(free_weights)
         self.tol = float(tol)
@@ -133,11 +143,18 @@ class ReverseKLFit:
         rng = np.random.default_rng(self.seed)
         #: Fixed draws ε, shape (K, D, N).
         self._eps = moment_matched_draws(rng, self.n_components, self.dim, self.n_draws)
+        self._mixture_kl = MixtureKL(self._layout, self._eps)
         self._build(log_target)
         self.construction_seconds = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ build
     def _build(self, log_target: ca.Function) -> None:
+        self._set_std_bounds()
+        self.chain_rule_hessian = False
+        self.expanded = False
+        if self.hessian == "limited-memory":
+            self._build_closed_form(log_target)
+            return
         layout = self._layout
         k, n = self.n_components, self.n_draws
         terms = mixture_terms(layout, self._eps)
@@ -191,20 +208,48 @@ class ReverseKLFit:
             self._solver = ca.nlpsol("qfit", "ipopt", {"x": ws, "p": ps, "f": kl_sym}, opts)
             self._fg = None
         else:
-            # scipy's L-BFGS-B on the objective and its gradient in one call:
-            # measured on the Panda target (K = 10, N = 8, one thread), 30 + 30
-            # iterations take 1.2 s and reach KL -18.7, where IPOPT's limited-memory
-            # mode takes 2.9 s to reach -15.7 (it calls the gradient twice per iteration).
-            self._fg = ca.Function("qfit_kl_grad", [ws, ps], [kl_sym, ca.gradient(kl_sym, ws)])
-            self._solver = None
+            self._build_closed_form(log_target)
 
-        # Bounds on the log-diagonal of every Cholesky factor.
+    def _set_std_bounds(self) -> None:
+        """Bounds on the log-diagonal of every Cholesky factor."""
         self._log_std_lb = math.log(self.min_std)
         self._log_std_ub = (
             math.log(float(np.max(self.bounds[1] - self.bounds[0])))
             if self.bounds is not None
             else math.inf
         )
+
+    def _closed_form_fg(self, w: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
+        """``(KL(w), ∇_w KL)``: :class:`~planner.qfit.mixture_kl.MixtureKL` on the target at the draws."""
+        f, g = self._target_fg(self._mixture_kl.points(w), p)
+        return self._mixture_kl.value_and_gradient(w, f, g)
+
+    def _kl(self, w: np.ndarray, p: np.ndarray) -> float:
+        """The objective at ``w`` (the closed form in the limited-memory mode, the NLP's graph in the exact one)."""
+        if self._solver is None:
+            f, _ = self._target_fg(self._mixture_kl.points(w), p)
+            return self._mixture_kl.value(w, f)
+        return float(self._kl_fn(w, p))
+
+    def _build_closed_form(self, log_target: ca.Function) -> None:
+        """The limited-memory mode's objective: the closed form on the target's values and gradients."""
+        k, n = self.n_components, self.n_draws
+        # scipy's L-BFGS-B on the objective and its gradient in one call, both in
+        # closed form (MixtureKL) on the target's values and gradients at the draws.
+        if self._target_fg is None:
+            xs = ca.MX.sym("X", self.dim, k * n)
+            pm = ca.MX.sym("p", self.n_params)
+            fmap = log_target.map(k * n)
+            row = fmap(xs, pm) if log_target.n_in() == 2 else fmap(xs)
+            fg = ca.Function("qfit_target_fg", [xs, pm], [row, ca.gradient(ca.sum2(row), xs)])
+
+            def target_fg(X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                f, g = fg(X, p)
+                return np.asarray(f, dtype=float).reshape(-1), np.asarray(g, dtype=float)
+
+            self._target_fg = target_fg
+        self._fg = self._closed_form_fg
+        self._solver = None
 
     # ------------------------------------------------------------- utilities
     @property
@@ -218,7 +263,7 @@ class ReverseKLFit:
         ``x_mn = μ_m + chol(Σ_m) ε_mn`` with the fixed draws :attr:`draws`.
         """
         w = self._layout.pack(check_init(q, self.n_components, self.dim))
-        return float(self._kl_fn(w, check_p(p_value, self.n_params)))
+        return self._kl(w, check_p(p_value, self.n_params))
 
     def init_from_bounds(
         self, low: np.ndarray, high: np.ndarray, rng: np.random.Generator
@@ -294,7 +339,7 @@ class ReverseKLFit:
         # Re-evaluate at the projected point so that ``kl`` is exactly the
         # objective of the returned mixture.
         w = self._clip(w)
-        kl = float(self._kl_fn(w, p))
+        kl = self._kl(w, p)
         if not math.isfinite(kl):
             raise SolverError(
                 f"the objective is not finite at IPOPT's solution (status '{status}')"
@@ -329,7 +374,7 @@ class ReverseKLFit:
             init = self.init_from_bounds(*self.bounds, np.random.default_rng(self.seed))
         w = self._layout.pack(check_init(init, self.n_components, self.dim))
         w = self._clip(w)
-        kl = float(self._kl_fn(w, p))
+        kl = self._kl(w, p)
         if not math.isfinite(kl):
             raise InvalidInputError(
                 f"the objective is not finite at init ({kl}); is log_target finite there?"

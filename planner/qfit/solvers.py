@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -44,20 +45,19 @@ def ipopt_phase(
 
 
 def lbfgsb_phase(
-    fg: ca.Function, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, phase: str,
+    fg: Callable[[np.ndarray, np.ndarray], tuple[float, np.ndarray]], w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, phase: str,
     max_iter: int, tol: float,
 ) -> tuple[np.ndarray, int, str]:
     """scipy L-BFGS-B from ``w0`` within ``[lbx, ubx]``; returns ``(w, iterations, status)``.
 
-    ``fg(w, p) -> (objective, gradient)``. Every termination (converged,
+    ``fg(w, p) -> (objective, gradient)`` (numpy). Every termination (converged,
     iteration limit, a line search that cannot progress) is accepted — the
     caller keeps the better of start and end; a non-finite objective or
     gradient raises :class:`SolverError`.
     """
-    p_dm = ca.DM(p)
 
     def fun_and_grad(w: np.ndarray) -> tuple[float, np.ndarray]:
-        f, g = fg(w, p_dm)
+        f, g = fg(w, p)
         f, g = float(f), np.asarray(g, dtype=float).ravel()
         if not (math.isfinite(f) and np.all(np.isfinite(g))):
             raise SolverError(

@@ -53,3 +53,20 @@ class Term(ABC):
         ps = ca.SX.sym("p", self.n_params)
         fn = ca.Function(f"{self.name}_point", [x, ps], [self.expression(x, ps)])
         return fn.map(X.shape[1])(X, p)
+
+    def value_and_gradient(self, X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(values (N,), ∇_x (Dx, N))`` of the term at the columns of ``X (Dx, N)`` (numpy in and out).
+
+        Default: :meth:`batch_expression` and its CasADi gradient, one function
+        per batch size (built on first use). A term with a closed form overrides it.
+        """
+        X = np.asarray(X, dtype=float)
+        key = X.shape
+        cache = self.__dict__.setdefault("_value_and_gradient_fns", {})
+        if key not in cache:
+            Xs = ca.MX.sym("X", *key)
+            ps = ca.MX.sym("p", self.n_params)
+            row = self.batch_expression(Xs, ps)
+            cache[key] = ca.Function(f"{self.name}_value_and_gradient", [Xs, ps], [row, ca.gradient(ca.sum2(row), Xs)])
+        value, grad = cache[key](X, np.asarray(p, dtype=float).reshape(-1))
+        return np.asarray(value, dtype=float).reshape(-1), np.asarray(grad, dtype=float).reshape(key)

@@ -140,6 +140,83 @@ class InformationDensity(Term):
     def expression(self, x, p):
         return self.batch_expression(x, p)
 
+    def _pair_incidence(self, du: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(E_a, E_b)``, ``(K, P·Du)``: 1 where a row of the pair blocks belongs to its first / second component."""
+        if not hasattr(self, "_incidence"):
+            rows = np.arange(self._pair_a.size * du)
+            first, second = np.zeros((self.n_max, rows.size)), np.zeros((self.n_max, rows.size))
+            first[np.repeat(self._pair_a, du), rows] = 1.0
+            second[np.repeat(self._pair_b, du), rows] = 1.0
+            self._incidence = (first, second)
+        return self._incidence
+
+    def value_and_gradient(self, X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(H2 (N,), ∇_x H2 (Dx, N))`` at the columns of ``X (Dx, N)``: :meth:`batch_expression` in numpy, reverse mode by hand.
+
+        With ``T = -weight · softmax_pairs(terms)`` (the derivative of the final
+        ``-weight · logsumexp``), going back through the same steps:
+        ``∂/∂log w_k = Σ_{pairs ∋ k} T`` (twice for ``(k, k)``), ``∂/∂maha = ∂/∂logdet = -½ T``,
+        ``∂/∂proj = 2 (∂/∂maha) proj / denom``, ``∂/∂denom = -(∂/∂maha) proj²/denom² + (∂/∂logdet)/denom``,
+        ``∂/∂s_a += Σ_l ∂/∂denom_l``, ``∂/∂s_b += Σ_l λ_l ∂/∂denom_l``,
+        ``∂/∂gates = ∂/∂log w - softmax(gates) Σ_k ∂/∂log w_k``,
+        ``∂/∂δ² = -½ (ν' + Dx)/(ν' + δ²) ∂/∂gates + ∂/∂s · ds/dδ²`` (``1/(ν_c - 2)`` for the epistemic
+        and total parts, 0 for the aleatoric), ``∂/∂y = 2 y ∂/∂δ²`` and
+        ``∇_x = L⁻ᵀ ∂/∂y + Aᵀ ∂/∂proj``.
+        """
+        X = np.asarray(X, dtype=float)
+        p = np.asarray(p, dtype=float).reshape(-1)
+        dx, du, kmax = self.dx, self.du, self.n_max
+        n = X.shape[1]
+        ia, ib = self._pair_a, self._pair_b
+        n_pairs = ia.size
+        o = self._blocks
+        gate_const, nu = p[o[0] : o[1]][:, None], p[o[1] : o[2]][:, None]
+        b = p[o[2] : o[3]][:, None]
+        linv = p[o[3] : o[4]].reshape((kmax * dx, dx), order="F")
+        logdet_i, lam, r = p[o[4] : o[5]][:, None], p[o[5] : o[6]][:, None], p[o[6] : o[7]][:, None]
+        a_mat = p[o[7] : o[8]].reshape((n_pairs * du, dx), order="F")
+
+        y = (linv @ X - b).reshape(kmax, dx, n)
+        delta2 = np.sum(y * y, axis=1)
+        gates = gate_const - 0.5 * (nu + dx) * np.log1p(delta2 / nu)
+        nu_c = nu + dx
+        if self.part == "epistemic":
+            f, df = delta2 / nu_c + EPISTEMIC_JITTER, 1.0 / nu_c
+        elif self.part == "aleatoric":
+            f, df = np.broadcast_to(nu / nu_c, delta2.shape), 0.0 / nu_c
+        else:
+            f, df = (nu + delta2) / nu_c, 1.0 / nu_c
+        gain = nu_c / (nu_c - 2.0)
+        scales = gain * f
+        lse_gates, soft_gates = _softmax_rows(gates)
+        log_w = gates - lse_gates
+
+        proj = a_mat @ X + r
+        ia_rep, ib_rep = np.repeat(ia, du), np.repeat(ib, du)
+        denom = scales[ia_rep] + scales[ib_rep] * lam
+        ratio = proj / denom
+        maha = np.sum((proj * ratio).reshape(n_pairs, du, n), axis=1)
+        blocks = denom.reshape(n_pairs, du, n)  # log of products of at most 8 factors, as in batch_expression
+        logdet = logdet_i + sum(np.log(np.prod(blocks[:, i : i + 8], axis=1)) for i in range(0, du, 8))
+        lognorm = -0.5 * (du * np.log(2 * np.pi) + logdet + maha)
+        mult = np.where(ia == ib, 0.0, np.log(2.0))[:, None]
+        terms = log_w[ia] + log_w[ib] + mult + lognorm
+        lse_terms, soft_terms = _softmax_rows(terms)
+        value = -self.weight * lse_terms
+
+        t_bar = -self.weight * soft_terms  # (P, N)
+        first, second = self._pair_incidence(du)
+        lw_bar = (first[:, ::du] + second[:, ::du]) @ t_bar
+        half = np.repeat(-0.5 * t_bar, du, axis=0)  # ∂/∂maha = ∂/∂logdet, per row of the pair blocks
+        proj_bar = 2.0 * half * ratio
+        denom_bar = half * (1.0 - proj * ratio) / denom
+        s_bar = first @ denom_bar + second @ (denom_bar * lam)
+        gates_bar = lw_bar - soft_gates * np.sum(lw_bar, axis=0)
+        delta2_bar = -0.5 * (nu + dx) / (nu + delta2) * gates_bar + s_bar * gain * df
+        y_bar = (2.0 * y * delta2_bar[:, None, :]).reshape(kmax * dx, n)
+        grad = linv.T @ y_bar + a_mat.T @ proj_bar
+        return value, grad
+
     def batch_expression(self, X, p):
         """``H2`` at every column of ``X (Dx, N)``: a ``(1, N)`` row (SX or MX).
 
@@ -202,6 +279,14 @@ class InformationDensity(Term):
         # Shift by the largest diagonal pair: ∫p_a p_b <= (∫p_a² ∫p_b²)^½ bounds every term by it + log 2.
         diagonal = [int(q) for q in np.flatnonzero(ia == ib)]
         return -self.weight * _column_logsumexp(terms, diagonal)
+
+
+def _softmax_rows(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(log Σ_rows exp(m), softmax over the rows)`` per column (numpy, max-shifted)."""
+    top = np.max(m, axis=0)
+    e = np.exp(m - top)
+    total = np.sum(e, axis=0)
+    return top + np.log(total), e / total
 
 
 def _column_logsumexp(m, shift_rows):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from models.errors import InvalidInputError
 
@@ -42,6 +43,10 @@ class MappedTerm(Term):
                 f"the feature map gives {self.n_features}")
         self.name = name or f"{term.name}@features"
         self._maps: dict[int, ca.Function] = {}
+        x = ca.SX.sym("x", self.n_inputs)
+        phi = feature_map(x)
+        self._with_jacobian = ca.Function("features_and_jacobian", [x], [phi, ca.jacobian(phi, x)])
+        self._jacobian_maps: dict[int, ca.Function] = {}
 
     @property
     def input_dim(self) -> int:
@@ -62,3 +67,15 @@ class MappedTerm(Term):
         if n not in self._maps:
             self._maps[n] = self.feature_map.map(n)
         return self.term.batch_expression(self._maps[n](X), p)
+
+    def value_and_gradient(self, X, p):
+        """``t(φ(x))`` and ``∇_x = J_φ(x)ᵀ ∇_φ t`` at the columns of ``X (Dx, N)``: the term's own
+        :meth:`~planner.terms.base.Term.value_and_gradient` on the features, chained through CasADi's ``J_φ``."""
+        X = np.asarray(X, dtype=float)
+        n = X.shape[1]
+        if n not in self._jacobian_maps:
+            self._jacobian_maps[n] = self._with_jacobian.map(n)
+        phi, jac = (np.asarray(v, dtype=float) for v in self._jacobian_maps[n](X))
+        value, grad_phi = self.term.value_and_gradient(phi, p)
+        jac = jac.reshape(self.n_features, n, self.n_inputs)
+        return value, np.einsum("fni,fn->in", jac, grad_phi)

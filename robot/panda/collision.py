@@ -76,6 +76,13 @@ def _geometry_vertices(geom: object) -> np.ndarray:
     raise InvalidInputError(f"unsupported collision geometry {type(geom).__name__}")
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``a × b`` of ``(N, 3)`` arrays (``np.cross`` without its axis handling: 0.8 of 4.9 ms per
+    :meth:`CollisionWorld.distances_and_jacobian` call, measured)."""
+    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+
+
 def _convex_hull(points: np.ndarray) -> fcl.Convex:
     """FCL convex hull of ``points`` with outward-oriented triangular faces."""
     hull = ConvexHull(points)
@@ -258,8 +265,8 @@ class CollisionWorld:
         # at the world origin, data.J after computeJointJacobians) the same row is
         # [n, p × n]ᵀ data.J restricted to the columns of j's support (zero for the world, j = 0).
         ja, jb = self._pair_joints
-        rows_a = np.hstack([n, np.cross(pa, n)]) @ data.J
-        rows_b = np.hstack([n, np.cross(pb, n)]) @ data.J
+        rows_a = np.hstack([n, _cross(pa, n)]) @ data.J
+        rows_b = np.hstack([n, _cross(pb, n)]) @ data.J
         J = rows_a * self._support_mask[ja] - rows_b * self._support_mask[jb]
         self._cache_q, self._cache = q.copy(), (d, J)
         return d.copy(), J.copy()
