@@ -59,11 +59,11 @@ from robot.tasks import load_task  # noqa: E402
 __all__ = ["main"]
 
 SEED = 0
-TARGETS = {
-    "point2d": ("whole query (fit + q fit + multistart + select) under 1 s "
-                "at a log_target no worse than either baseline", 1.0),
-    "panda": ("one query (fit + q fit + multistart + select, without validation) under 3 s, "
-              "scoring at least as high as both baselines", 3.0),
+TARGETS = {  # issue 12 ("Faster queries")
+    "point2d": ("whole query (fit + q fit + multistart + select) under 0.15 s "
+                "at a log_target no worse than every baseline", 0.15),
+    "panda": ("one query (fit + q fit + multistart + select, without validation) under 1 s, "
+              "scoring at least as high as every baseline", 1.0),
 }
 
 

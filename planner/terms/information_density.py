@@ -39,7 +39,9 @@ class InformationDensity(Term):
     :meth:`parameters`). :meth:`batch_expression` evaluates all of it on a
     matrix of points with stacked matrices (one ``(K·Dx, Dx)`` and one
     ``(P·Du, Dx)`` product, ``P = K(K+1)/2`` pairs); :meth:`expression` is the
-    same code on one point.
+    same code on one point. :meth:`value_and_gradient` is the same formula in numpy with its
+    gradient by a hand-written reverse mode (what the q fit evaluates; a test pins it to
+    CasADi's AD of :meth:`batch_expression` to 1e-10).
 
     The policy's numbers enter as NLP parameters, padded to
     ``policy.n_components`` components with zero weight, so the expression
