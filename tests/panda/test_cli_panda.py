@@ -37,3 +37,31 @@ def test_one_round_panda_loop_writes_history_and_pictures(tmp_path, space):
     assert world.feasibility_margin(q) >= 0
     for name in ("panda_initial_starts.png", "panda_queries.png", "entropy.png"):
         assert (out / name).stat().st_size > 10_000
+
+
+def test_ctrl_c_inside_the_first_panda_round_stops_promptly(tmp_path):
+    """Ctrl-C while the first round still runs (teacher demonstrations, the NLP build, IPOPT): exit 130
+    within seconds, the message, no traceback, and the run folder left loadable (no round written)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = Path(run_queries.__file__).resolve().parent
+    out = tmp_path / "o"
+    env = os.environ | {"PYTHONPATH": str(root), "OPENBLAS_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, str(root / "run_queries.py"), "--task", "panda_box", "--iterations", "3",
+                             "--out", str(out), "--no-progress", "--no-figures", "--jobs", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not out.is_dir():
+        time.sleep(0.2)
+    time.sleep(4.0)  # well inside round 0: the 11 teacher demonstrations alone take ~20 s
+    assert proc.poll() is None and run_queries.rounds_done(out) == 0
+    t0 = time.time()
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert time.time() - t0 < 5, err
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert f"interrupted after 0 rounds; results in {out}" in err
