@@ -543,6 +543,7 @@ class _Parser(TableParser):
         lower, upper = self.query_region(data.get("query_region", {}), panda.lower, panda.upper)
         rollout = self.table(data.get("rollout", {}), "rollout", {"max_time"}, set())
         max_time = self.number(rollout.get("max_time", 10.0), "rollout.max_time", positive=True)
+        self.bounded_steps("rollout.max_time", max_time, dt)
         starts = self.starts(data["demonstrations"])
         policy = self.table(data.get("policy", {}), "policy", {"space"}, set())
         space = policy.get("space", "joint")

@@ -15,6 +15,10 @@ __all__ = ["TableParser"]
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
+#: Most control steps a demonstration or a rollout may take (``max_time / dt``), for every task kind.
+MAX_STEPS = 200_000
+
+
 class TableParser:
     """Base of the task parsers: tables with allowed / required keys, numbers, integers."""
 
@@ -50,6 +54,12 @@ class TableParser:
         if nonneg and v < 0:
             raise self.fail(f"{key} must be >= 0, got {value!r}")
         return v
+
+    def bounded_steps(self, key: str, seconds: float, dt: float) -> None:
+        """Refuse a time limit ``key`` of more than :data:`MAX_STEPS` control periods of ``dt``."""
+        if seconds / dt > MAX_STEPS:
+            raise self.fail(f"{key} / dt = {seconds} / {dt} = {seconds / dt:.3g} steps, more than the limit "
+                            f"{MAX_STEPS} (a demonstration or rollout would take unbounded time)")
 
     def task_name(self, data: dict) -> str:
         """The task's ``name`` (default: the file's stem); it names output folders, so it must be a plain name.

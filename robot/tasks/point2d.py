@@ -60,9 +60,6 @@ __all__ = [
 
 _Vec2 = tuple[float, float]
 
-#: Most control steps a demonstration or a rollout may take (``max_time / dt``).
-MAX_STEPS = 200_000
-
 
 # ----------------------------------------------------------------------------- geometry
 
@@ -399,9 +396,7 @@ class _Parser(TableParser):
         teacher = self.teacher(data.get("teacher", {}))
         rollout = self.rollout(data.get("rollout", {}), dt)
         for key, seconds in (("teacher.max_time", teacher.max_time), ("rollout.max_time", rollout.max_time)):
-            if seconds / dt > MAX_STEPS:
-                raise self.fail(f"{key} / dt = {seconds} / {dt} = {seconds / dt:.3g} steps, more than the limit "
-                                f"{MAX_STEPS} (a demonstration or rollout would take unbounded time)")
+            self.bounded_steps(key, seconds, dt)
         query_margin = self.number(
             self.table(data.get("query", {}), "query", {"margin"}, set()).get("margin", teacher.margin),
             "query.margin", nonneg=True)

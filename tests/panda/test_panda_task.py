@@ -133,6 +133,7 @@ def _edit(raw: dict, path: str, value) -> dict:
         ("tolerances.tilt", 2.0, r"tolerances\.tilt must be < pi/2"),
         ("query_region", {"lower": [-5.0] * 7}, r"query_region: joint 0 range"),
         ("demonstrations.starts.1", [0.0] * 6, r"demonstrations\.starts\[1\] must be a list of 7 numbers"),
+        ("rollout", {"max_time": 1e9}, r"rollout\.max_time / dt = .* more than the limit 200000"),
     ],
 )
 def test_bad_values_name_the_key(raw, path, value, message):
