@@ -119,6 +119,14 @@ class PandaWorld:
             return TaskSpacePolicy(policy, self.features, goal_configuration(self.task))
         return policy
 
+    @staticmethod
+    def state_clearance(task: PandaTask, Q: np.ndarray) -> np.ndarray:
+        """``(N,)`` the smallest FCL signed distance (m) over the pairs of each configuration row of ``Q``
+        (negative: penetrating), on the task's collision world (:func:`robot.panda.rollout.world_for`);
+        recorded demonstrations are checked with it (:mod:`robot.session.demo_files`)."""
+        world = world_for(task)
+        return np.array([float(np.min(world.distances(q))) for q in np.atleast_2d(np.asarray(Q, dtype=float))])
+
     def planning_model(self) -> ArmPlanningModel:
         """The planning model of the loop's rollout strategies and monitor: :meth:`kinematic_model`."""
         return self.kinematic_model()

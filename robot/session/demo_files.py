@@ -99,7 +99,7 @@ class DemonstrationReader:
 
     Args:
         task: the task (``state_dim``, ``action_dim``, ``low``, ``high``, ``dt`` and,
-            where it has obstacles, ``clearance(X)``: the rectangles for the 2D task, the FCL world for the Panda).
+            where it has obstacles, ``clearance(X)``, or its kind's world's ``state_clearance(task, X)``).
         tolerance: how far a state may lie outside the region or inside an obstacle
             (in state units; recorded data are noisy).
     """
@@ -281,14 +281,29 @@ class DemonstrationReader:
             raise DemonstrationFileError(
                 f"{name}: {where(i)}: state {x[i].tolist()} is outside the region "
                 f"[{low.tolist()}, {high.tolist()}] by more than the tolerance {tol}")
-        if callable(getattr(task, "clearance", None)) and getattr(task, "obstacles", ()):
-            c = np.asarray(task.clearance(x), dtype=float)
+        clearance = _clearance(task)
+        if clearance is not None and getattr(task, "obstacles", ()):
+            c = np.asarray(clearance(x), dtype=float)
             inside = np.flatnonzero(c < -tol)
             if inside.size:
                 i = int(inside[0])
                 raise DemonstrationFileError(
                     f"{name}: {where(i)}: state {x[i].tolist()} is inside an obstacle "
                     f"(signed distance {c[i]:.4g} < -tolerance {tol})")
+
+
+def _clearance(task: Any):
+    """``X -> (N,)`` signed distances of states to the obstacles: the task's own ``clearance``, else its
+    kind's world's ``state_clearance(task, X)`` (the Panda: the FCL world), else ``None``."""
+    if callable(getattr(task, "clearance", None)):
+        return task.clearance
+    kind = getattr(task, "kind", None)
+    if not isinstance(kind, str):
+        return None
+    from robot.registry import resolve, task_kind
+
+    fn = getattr(resolve(task_kind(kind).world), "state_clearance", None)
+    return (lambda X: fn(task, X)) if callable(fn) else None
 
 
 def demonstration_files(path: Path | str) -> list[Path]:

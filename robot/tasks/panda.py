@@ -453,14 +453,6 @@ class PandaTask:
             and tilt(R) <= self.tolerances.tilt
         )
 
-    def clearance(self, Q: np.ndarray) -> np.ndarray:
-        """``(N,)`` the smallest FCL signed distance (m) over the arm–world and arm–arm pairs of each
-        configuration row of ``Q`` ``(N, 7)`` (negative: penetrating), on :func:`robot.panda.rollout.world_for`."""
-        from robot.panda.rollout import world_for
-
-        world = world_for(self)
-        return np.array([float(np.min(world.distances(q))) for q in np.atleast_2d(np.asarray(Q, dtype=float))])
-
     def configuration_violation(self, q: np.ndarray) -> str | None:
         """Why ``q`` is not an admissible configuration by the arm alone, or ``None``.
 

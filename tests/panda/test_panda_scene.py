@@ -119,7 +119,10 @@ def test_a_recorded_panda_demonstration_in_collision_is_refused_naming_the_row(t
 
     q0 = np.asarray(task.starts[0], dtype=float)
     deep = np.array([0.0, 1.7, 0.0, -0.3, 0.0, 1.0, 0.7])  # the hand 12 cm into the table
-    assert task.clearance(np.vstack([q0, deep])).tolist() == pytest.approx([task.clearance(q0[None])[0], -0.1193], abs=1e-3)
+    from robot.panda.world import PandaWorld
+
+    clearance = PandaWorld.state_clearance(task, np.vstack([q0, deep]))
+    assert clearance[0] > 0 and clearance[1] == pytest.approx(-0.1193, abs=1e-3)
     states = np.vstack([q0, q0 + 0.01, deep])
     (tmp_path / "arm.npz").write_bytes(npz_bytes(states, np.zeros((3, 7))))
     with pytest.raises(DemonstrationFileError, match=r"arm.npz: row 2: .*inside an obstacle \(signed distance -0.119"):
