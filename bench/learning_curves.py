@@ -12,10 +12,9 @@ demonstrates from ``--oracle-candidates`` random starts, refits on each, and
 keeps the one with the best success on validation starts (drawn with another
 seed, disjoint from the held-out ones). No strategy of the tool does this.
 
-On a task kind without a planning model (the Panda) held-out success is judged
-by the world's own MuJoCo rollouts from the task's held-out starts (``[held_out]``
-in the task file; ``--held-out`` and ``--evaluator`` then do not apply), and
-the oracle is not available.
+On the Panda held-out success is judged by the world's own MuJoCo rollouts from
+the task's held-out starts (``[held_out]`` in the task file; ``--held-out`` and
+``--evaluator`` then do not apply), and the oracle is not available.
 
 Held-out success on the 2D layouts is judged by the planning model (``--evaluator model``, the
 point dynamics and rectangles in closed form; ``tests/test_planning_model.py``
@@ -115,7 +114,7 @@ def run_one(job: dict) -> list[dict]:
     if task.kind == "point2d":
         starts = held_out(task, job["held_out"], HELD_OUT_SEED)
         evaluate = evaluator(task, starts, job["evaluator"])
-    else:  # a kind without a planning model: its own held-out starts (task file), MuJoCo rollouts
+    else:  # the Panda: its own held-out starts (task file), MuJoCo rollouts
         starts = np.asarray(world.held_out_starts())
 
         def evaluate(policy):
