@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import inspect
-
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Mapping, Protocol
@@ -309,6 +308,14 @@ class ActiveLearner:
             self._monitor_rate = self._monitor_success(self.poe)
         return self._monitor_rate
 
+    def observe_monitor(self) -> float | None:
+        """This round's monitor (:meth:`predicted_success`), appended to :attr:`monitor_trace`: call it once
+        per round, before :meth:`propose` (:meth:`round` and a session's ``next`` do)."""
+        monitor = self.predicted_success()
+        if monitor is not None:
+            self.monitor_trace.append(monitor)
+        return monitor
+
     def _monitor_success(self, policy) -> float:
         """The fraction of the monitor's starts from which the planning model predicts ``policy`` succeeds."""
         return float(np.mean(self.model.simulate(policy, self.monitor).success))
@@ -406,9 +413,7 @@ class ActiveLearner:
         n_fit = len(self.demonstrations)
         notes: list = []
         rate = float(self.evaluate(self.poe))
-        monitor = self.predicted_success()
-        if monitor is not None:
-            self.monitor_trace.append(monitor)
+        monitor = self.observe_monitor()
         stop = monitor is not None and monitor >= self.stop_at
         demonstrate = demonstrate and not (until and stop)
         res, sres = self.propose(self.batch)

@@ -126,6 +126,9 @@ def test_session_round_trip_reproduces_the_simulated_loop(tmp_path, simulated):
     second = Session.load(tmp_path / "s").next_queries(1, figure=True)
     assert list(second.queries[0]) == queries[1]
     assert (tmp_path / "s" / "rounds" / "001.png").stat().st_size > 5_000
+    # the monitor's history (what `staged` switches on) is the loop's, round by round
+    state = Session.load(tmp_path / "s").manifest["rounds"][-1]["state"]
+    assert state["monitor_trace"] == pytest.approx(learner.monitor_trace[:2], abs=0.0)
     st = Session.load(tmp_path / "s").status()
     assert (st.rounds, st.demonstrations, st.strategy) == (2, 3, "coverage")
     assert st.predicted_success == second.predicted_success

@@ -348,8 +348,8 @@ class Session:
         learner = self.learner(jobs=jobs)
         if base is not None:
             learner.restore(base)
+        monitor = learner.observe_monitor()
         res, sres = learner.propose(k)
-        monitor = learner.predicted_success()
         stop = monitor is not None and monitor >= learner.stop_at
         name = f"rounds/{index:03d}"
         fig = None
