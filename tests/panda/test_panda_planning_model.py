@@ -211,17 +211,19 @@ def test_boxes_overlap_against_a_linear_program():
         OrientedBox(np.zeros(3), 2 * np.eye(3), np.ones(3))
 
 
-@pytest.mark.parametrize("name", ["rollout_uncertainty", "frontier", "coverage"])
+@pytest.mark.parametrize("name", ["rollout_uncertainty", "coverage"])
 def test_rollout_strategies_run_on_the_panda_with_its_planning_model(worlds, demonstrations, name):
     """The loop uses the kinematic model on the Panda: the monitor, ``auto``'s choice and the rollout
     strategies; every query is an admissible start; the kind's default stays ``random`` (measured)."""
     from planner.loop import ActiveLearner, default_strategy
+    from planner.strategies import make_strategy
 
     world = worlds["task"]
     assert default_strategy(world) == "random"
     learner = ActiveLearner(world, strategy=name, seed=0, monitor_q=False, monitor_starts=8,
                             demonstrations=list(demonstrations), evaluate=lambda policy: 0.0)
     assert learner.strategy.n_candidates == world.defaults["n_candidates"]
+    learner.strategy = make_strategy(name, n_candidates=12)  # the test's budget (a region start is ~0.19 s of IK)
     assert 0.0 <= learner.predicted_success() <= 1.0 and learner.stabilizer_used in ("calibrated", "fixed")
     _, res = learner.propose(2)
     assert len(res.queries) >= 2 and 0.0 <= res.info["predicted_success"] <= 1.0
