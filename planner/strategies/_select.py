@@ -46,7 +46,7 @@ class SpreadRolloutStrategy(QueryStrategy):
     def _candidates(self, context: QueryContext) -> tuple[np.ndarray, np.ndarray]:
         """``(C, X)``: ``n_candidates`` region-prior starts and the same in units of the region's extent."""
         C = np.asarray(context.sample(self.n_candidates), dtype=float)
-        return C, (C - context.low) / (np.asarray(context.high, dtype=float) - np.asarray(context.low, dtype=float))
+        return C, context.scaled(C)
 
     def _order(self, X: np.ndarray, score: np.ndarray, k: int) -> np.ndarray:
         """The ``k + fallbacks`` best by ``score`` (stable), the first ``k`` spread by ``radius``."""

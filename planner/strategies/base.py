@@ -52,6 +52,10 @@ class QueryContext:
     demonstrated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     monitor: tuple[float, ...] = ()
 
+    def scaled(self, Y: np.ndarray) -> np.ndarray:
+        """``(Y - low) / (high - low)``: starts in units of the region's extent (the rollout strategies' distances)."""
+        return (np.asarray(Y, dtype=float) - self.low) / (np.asarray(self.high, dtype=float) - np.asarray(self.low, dtype=float))
+
     def demonstrated_starts(self, dim: int) -> np.ndarray:
         """:attr:`demonstrated` where it lives in the starts' space (``dim`` columns), else ``(0, dim)``: a
         task-space policy's states are not the joint configurations the Panda's starts are."""

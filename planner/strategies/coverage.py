@@ -92,18 +92,14 @@ class CoverageStrategy(QueryStrategy):
         C = np.asarray(context.sample(self.n_candidates), dtype=float)
         outcomes = context.model.simulate(context.rollout_policy, C)
         fail = ~np.asarray(outcomes.success, dtype=bool)
-        scaled = (C - context.low) / (np.asarray(context.high) - np.asarray(context.low))
+        scaled = context.scaled(C)
         n = k + self.fallbacks
         picks, counts = greedy_coverage(scaled, fail, self.radius, n)
         info = {"predicted_success": float(np.mean(~fail)), "n_predicted_failures": int(fail.sum()),
                 "fallback": None}
         queries, scores = [C[picks]], [counts]
         if len(picks) < n:  # nothing (more) to repair: fall back as the module docstring says
-            span = np.asarray(context.high) - np.asarray(context.low)
-            ref = [scaled[picks]]
-            demonstrated = context.demonstrated_starts(C.shape[1])
-            if len(demonstrated):
-                ref.append((demonstrated - context.low) / span)
+            ref = [scaled[picks], context.scaled(context.demonstrated_starts(C.shape[1]))]
             left = np.setdiff1d(np.arange(len(C)), picks)
             X = C[left[farthest_first(scaled[left], np.concatenate(ref), n - len(picks))]]
             info["fallback"] = "farthest from the demonstrations"

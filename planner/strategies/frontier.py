@@ -46,17 +46,16 @@ class FrontierStrategy(SpreadRolloutStrategy):
         self._check(context, k)
         C, X = self._candidates(context)
         fail = ~np.asarray(context.model.simulate(context.rollout_policy, C).success, dtype=bool)
-        span = np.asarray(context.high, dtype=float) - np.asarray(context.low, dtype=float)
-        demonstrated = context.demonstrated_starts(C.shape[1])
+        demonstrated = context.scaled(context.demonstrated_starts(C.shape[1]))
         info = {"predicted_success": float(np.mean(~fail)), "fallback": None}
         n = k + self.fallbacks
         if not fail.any():  # nothing to repair: farthest from the demonstrations
-            order = farthest_first(X, (demonstrated - context.low) / span, n)
+            order = farthest_first(X, demonstrated, n)
             info["fallback"] = "farthest from the demonstrations"
             return StrategyResult(queries=C[order], scores=np.zeros(len(order)), info=info)
         reference = X[~fail]
         if len(reference) == 0:
-            reference = (demonstrated - context.low) / span
+            reference = demonstrated
             info["fallback"] = "nearest to the demonstrations"
         # predicted successes rank after every failure (a scaled distance inside the region is <= sqrt(D))
         score = np.full(len(C), -1.0 - np.sqrt(C.shape[1]))
