@@ -347,9 +347,10 @@ def _resume(args, state: dict) -> int:
         if key in RESUME_OVERRIDES or key == "resume":
             continue
         given = str(value) if isinstance(value, Path) else value
-        if given != defaults.get(key) and given != saved.get(key, defaults.get(key)):
+        own = saved.get(key, defaults.get(key))
+        if given != defaults.get(key) and given != own:
             flag = "--" + key.replace("_", "-")
-            return _error(f"--resume {out}: {flag} {given} differs from the run's {saved.get(key, defaults.get(key))!r}; "
+            return _error(f"--resume {out}: {flag} {given} differs from the run's {own!r}; "
                           f"--resume keeps the run's settings except {', '.join('--' + k.replace('_', '-') for k in RESUME_OVERRIDES)} "
                           "(start a new run to change the others)")
     for key in RESUME_OVERRIDES:
