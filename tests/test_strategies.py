@@ -34,7 +34,7 @@ def _feasible(task, x) -> bool:
 def _queries(task, name, k=2, seed=0):
     learner = ActiveLearner(Point2DWorld(task, seed=seed), strategy=name, seed=seed, batch=k,
                             monitor_q=name == "paper", monitor_starts=50,
-                            strategy_options={"n_candidates": 60} if name in ("coverage", "rollout_uncertainty", "frontier", "staged") else None,
+                            strategy_options={"n_candidates": 60} if name in ("coverage", "rollout_uncertainty", "frontier", "staged", "visits") else None,
                             evaluate=lambda policy: 0.0, planner_options={"n_jobs": 1})
     res = learner.plan() if learner.strategy.needs_result else None
     return learner, learner.strategy.query(learner.context(res), k=k)
@@ -77,7 +77,7 @@ def _random_task(seed: int) -> Point2DTask:
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 10_000), name=st.sampled_from(["coverage", "random", "rollout_uncertainty", "frontier", "staged"]))
+@given(seed=st.integers(0, 10_000), name=st.sampled_from(["coverage", "random", "rollout_uncertainty", "frontier", "staged", "visits"]))
 def test_strategies_are_feasible_on_random_layouts(seed, name):
     task = _random_task(seed)
     _, res = _queries(task, name, k=2, seed=seed % 7)
@@ -275,6 +275,57 @@ def test_frontier_without_a_success_or_a_failure_falls_back_to_the_demonstration
     assert res.info["fallback"] == "farthest from the demonstrations"
     with pytest.raises(InvalidInputError, match="radius"):
         make_strategy("frontier", radius=float("nan"))
+
+
+class _Lines(_Verdicts):
+    """Verdicts as :class:`_Verdicts`; every path runs straight from its start to ``sink`` in 20 steps."""
+
+    def __init__(self, fails, sink):
+        super().__init__(fails)
+        self.sink = np.asarray(sink, dtype=float)
+
+    def simulate(self, policy, starts, *, record=False):
+        out = super().simulate(policy, starts)
+        s = np.linspace(0.0, 1.0, 21)[:, None]
+        out.paths = [(1 - s) * x + s * self.sink for x in starts]
+        return out
+
+
+def test_visits_counts_the_failing_paths_through_each_failure_by_brute_force():
+    from dataclasses import replace
+
+    fails = lambda x: x[0] > 0.45  # noqa: E731
+    ctx, C = _grid_context(fails)
+    ctx = replace(ctx, model=_Lines(fails, [1.0, 0.0]), low=np.zeros(2), high=np.array([2.0, 1.0]))
+    reach = 0.03
+    res = make_strategy("visits", radius=0.0, fallbacks=len(C), reach=reach).query(ctx, k=1)
+    # brute force on a dense walk of every failing path, distances in units of the extent (2, 1)
+    s = np.linspace(0.0, 1.0, 21)[:, None]
+    F = [x for x in C if fails(x)]
+    paths = [((1 - s) * x + s * np.array([1.0, 0.0])) / [2.0, 1.0] for x in F]
+    for x, score in zip(res.queries, res.scores):
+        if fails(x):
+            want = sum(np.min(np.linalg.norm(p - x / [2.0, 1.0], axis=1)) <= reach for p in paths)
+            assert score == want >= 1
+        else:
+            assert score == 0
+    assert np.all(np.diff(res.scores) <= 0) and res.info["predicted_success"] == pytest.approx(55 / 121)
+    # the failures nearest the sink are passed by the most paths; every path passes the sink itself
+    assert res.scores[0] > 1 and tuple(res.queries[0]) == (1.0, 0.0)
+
+
+def test_visits_without_a_failure_falls_back_and_checks_its_option():
+    from dataclasses import replace
+
+    demo = np.array([[1.0, 1.0]])
+    ctx, C = _grid_context(lambda x: False, demo)
+    ctx = replace(ctx, model=_Lines(lambda x: False, [0.5, 0.5]))
+    res = make_strategy("visits", fallbacks=0).query(ctx, k=1)
+    np.testing.assert_allclose(res.queries[0], [0.0, 0.0])  # farthest from the demonstrated state
+    assert res.info["fallback"] == "farthest from the demonstrations"
+    for bad in (-0.1, float("nan"), "0.1"):
+        with pytest.raises(InvalidInputError, match="reach"):
+            make_strategy("visits", reach=bad)
 
 
 def test_stalled_is_the_first_run_of_patience_rounds_without_a_new_maximum():

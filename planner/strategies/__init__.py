@@ -8,7 +8,8 @@ command line, :func:`make_strategy` from code):
 - ``coverage``: where the policy is predicted to fail most densely (rollout-aware);
 - ``rollout_uncertainty``: failing starts ranked by the epistemic entropy along their predicted path;
 - ``frontier``: the predicted failure nearest to a predicted success;
-- ``staged``: ``frontier`` until the monitor stalls, then ``rollout_uncertainty``.
+- ``staged``: ``frontier`` until the monitor stalls, then ``rollout_uncertainty``;
+- ``visits``: the predicted failure that most predicted failing paths pass near.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from .paper import PaperStrategy
 from .random_start import RandomStrategy
 from .rollout_uncertainty import RolloutUncertaintyStrategy
 from .staged import StagedStrategy
+from .visits import VisitsStrategy
 
 __all__ = [
     "PlanningModel",
@@ -36,6 +38,7 @@ __all__ = [
     "FrontierStrategy",
     "RolloutUncertaintyStrategy",
     "StagedStrategy",
+    "VisitsStrategy",
     "STRATEGIES",
     "DEFAULT_STRATEGY",
     "make_strategy",
@@ -44,7 +47,7 @@ __all__ = [
 #: Name -> class of every strategy.
 STRATEGIES: dict[str, type[QueryStrategy]] = {
     cls.name: cls for cls in (PaperStrategy, RandomStrategy, CoverageStrategy, RolloutUncertaintyStrategy,
-                     FrontierStrategy, StagedStrategy)
+                     FrontierStrategy, StagedStrategy, VisitsStrategy)
 }
 
 #: The strategy of ``run_queries.py`` and :class:`planner.loop.ActiveLearner` when none is named

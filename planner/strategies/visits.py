@@ -1,0 +1,91 @@
+r"""Rollout-aware queries where the most predicted failures pass.
+
+Each round the executed policy is rolled out, in the task's planning model,
+from :math:`M` region-prior candidates :math:`c_j`; :math:`F` are the starts
+predicted to fail and :math:`x_{j,0} = c_j, x_{j,1}, \dots` the predicted path
+of :math:`c_j` in the policy's state space. A failing candidate scores the
+number of failing paths that come within ``reach`` of it,
+
+.. math::
+    \mathrm{score}(c_i) = \Big|\Big\{ j \in F :
+        \min_t \big\lVert (x_{j,t} - x_{i,0}) \oslash s \big\rVert \le r \Big\}\Big|,
+    \qquad i \in F,
+
+(its own path included, so every failure scores at least 1), with :math:`s`
+the region's extent when the state is the start (2D), else the extent of the
+candidates' first states (the Panda's task-space states are cup poses, its
+starts joint configurations). A demonstration from a start teaches the way
+from there to the goal, so it repairs every failing rollout that passes
+through its neighbourhood: the states the executed policy actually visits on
+its way to a failure, weighted by how many failures visit them (the idea
+behind DAgger's "train on the learner's own state distribution"). The
+epistemic uncertainty is not used: it ranks far-away starts first, whose long
+demonstrations re-partition the mixture before they repair anything (README,
+the maze's early rounds).
+
+Ties keep the candidates' draw order; predicted successes rank after every
+failure (score 0). A batch of :math:`k` is spread out like
+:class:`~planner.strategies.RolloutUncertaintyStrategy`'s (``radius``). When
+every candidate is predicted to succeed, the strategy falls back to the
+candidates farthest from every demonstrated state (and from each other).
+``info["predicted_success"]`` is the fraction of candidates predicted to succeed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ._options import check_float
+from ._select import SpreadRolloutStrategy
+from .base import QueryContext, StrategyResult
+from .coverage import farthest_first
+
+__all__ = ["VisitsStrategy"]
+
+
+class VisitsStrategy(SpreadRolloutStrategy):
+    """The predicted failure most failing paths pass near (module docstring).
+
+    Args:
+        reach: how near a path must come to a candidate's state to count, in units of the
+            extent ``s`` (module docstring).
+        n_candidates, fallbacks, radius: as :class:`~planner.strategies._select.SpreadRolloutStrategy`.
+    """
+
+    name = "visits"
+
+    def __init__(self, n_candidates: int = 200, fallbacks: int = 4, radius: float = 0.125, reach: float = 0.05):
+        super().__init__(n_candidates, fallbacks, radius)
+        self.reach = check_float("reach", reach, nonneg=True)
+
+    def query(self, context: QueryContext, k: int = 1) -> StrategyResult:
+        self._check(context, k)
+        C, X = self._candidates(context)
+        out = context.model.simulate(context.rollout_policy, C, record=True)
+        fail = ~np.asarray(out.success, dtype=bool)
+        info = {"predicted_success": float(np.mean(~fail)), "fallback": None}
+        if not fail.any():  # nothing to repair: farthest from the demonstrations
+            order = farthest_first(X, context.scaled(context.demonstrated_starts(C.shape[1])), k + self.fallbacks)
+            info["fallback"] = "farthest from the demonstrations"
+            return StrategyResult(queries=C[order], scores=np.zeros(len(order)), info=info)
+        F = np.flatnonzero(fail)
+        scale = self._scale(context, C, out.paths)
+        trails = [np.asarray(out.paths[j], dtype=float) / scale for j in F]
+        owner = np.concatenate([np.full(len(p), n) for n, p in enumerate(trails)])
+        tree = cKDTree(np.concatenate(trails))
+        firsts = np.array([p[0] for p in trails])
+        score = np.zeros(len(C))
+        for n, hits in enumerate(tree.query_ball_point(firsts, self.reach)):
+            score[F[n]] = len(np.unique(owner[hits]))
+        order = self._order(X, score, k)
+        return StrategyResult(queries=C[order], scores=score[order], info=info)
+
+    @staticmethod
+    def _scale(context: QueryContext, C: np.ndarray, paths) -> np.ndarray:
+        """``s``: the region's extent where the state is the start, else the candidates' first states' extent."""
+        first = np.array([np.asarray(p, dtype=float)[0] for p in paths])
+        if first.shape[1] == C.shape[1]:
+            return np.asarray(context.high, dtype=float) - np.asarray(context.low, dtype=float)
+        extent = first.max(axis=0) - first.min(axis=0)
+        return np.where(extent > 0, extent, 1.0)
