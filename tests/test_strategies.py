@@ -298,7 +298,7 @@ def test_visits_counts_the_failing_paths_through_each_failure_by_brute_force():
     ctx, C = _grid_context(fails)
     ctx = replace(ctx, model=_Lines(fails, [1.0, 0.0]), low=np.zeros(2), high=np.array([2.0, 1.0]))
     reach = 0.03
-    res = make_strategy("visits", radius=0.0, fallbacks=len(C), reach=reach).query(ctx, k=1)
+    res = make_strategy("visits", radius=0.0, fallbacks=len(C), reach=reach, novelty=False).query(ctx, k=1)
     # brute force on a dense walk of every failing path, distances in units of the extent (2, 1)
     s = np.linspace(0.0, 1.0, 21)[:, None]
     F = [x for x in C if fails(x)]
@@ -326,6 +326,23 @@ def test_visits_without_a_failure_falls_back_and_checks_its_option():
     for bad in (-0.1, float("nan"), "0.1"):
         with pytest.raises(InvalidInputError, match="reach"):
             make_strategy("visits", reach=bad)
+    with pytest.raises(InvalidInputError, match="novelty"):
+        make_strategy("visits", novelty=1)
+
+
+def test_visits_novelty_scales_each_count_by_the_distance_to_the_demonstrations():
+    from dataclasses import replace
+
+    fails = lambda x: x[0] > 0.45  # noqa: E731
+    demo = np.array([[1.0, 0.0], [0.7, 0.7]])
+    ctx, C = _grid_context(fails, demo)
+    ctx = replace(ctx, model=_Lines(fails, [1.0, 0.0]))
+    plain = make_strategy("visits", radius=0.0, fallbacks=len(C), novelty=False).query(ctx, k=1)
+    novel = make_strategy("visits", radius=0.0, fallbacks=len(C)).query(ctx, k=1)
+    count = {tuple(x): s for x, s in zip(plain.queries, plain.scores)}
+    for x, s in zip(novel.queries, novel.scores):
+        assert s == pytest.approx(count[tuple(x)] * np.min(np.linalg.norm(demo - x, axis=1)), abs=1e-12)
+    assert tuple(novel.queries[0]) != (1.0, 0.0)  # the sink is demonstrated: it scores 0 now
 
 
 def test_stalled_is_the_first_run_of_patience_rounds_without_a_new_maximum():

@@ -8,7 +8,7 @@ import numpy as np
 
 from models.errors import InvalidInputError
 
-__all__ = ["check_int", "check_float"]
+__all__ = ["check_bool", "check_int", "check_float"]
 
 
 def check_int(name: str, value, minimum: int | None = None) -> int:
@@ -27,3 +27,9 @@ def check_float(name: str, value, positive: bool = False, nonneg: bool = False) 
         need = "finite and > 0" if positive else "finite and >= 0" if nonneg else "finite"
         raise InvalidInputError(f"strategy option {name!r} must be {need}, got {value}")
     return value
+
+
+def check_bool(name: str, value) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise InvalidInputError(f"strategy option {name!r} must be true or false, got {value!r}")
+    return bool(value)

@@ -18,10 +18,20 @@ starts joint configurations). A demonstration from a start teaches the way
 from there to the goal, so it repairs every failing rollout that passes
 through its neighbourhood: the states the executed policy actually visits on
 its way to a failure, weighted by how many failures visit them (the idea
-behind DAgger's "train on the learner's own state distribution"). The
-epistemic uncertainty is not used: it ranks far-away starts first, whose long
-demonstrations re-partition the mixture before they repair anything (README,
-the maze's early rounds).
+behind DAgger's "train on the learner's own state distribution").
+
+With ``novelty`` (the default) the count is multiplied by the candidate's
+distance to the nearest demonstrated state, in the same units,
+
+.. math::
+    \mathrm{score}(c_i) \;\leftarrow\; \mathrm{score}(c_i)\,
+        \min_m \big\lVert (x_{i,0} - d_m) \oslash s \big\rVert ,
+
+because the trunk that every failing path shares is where the demonstrations
+already are (the maze: without it, 6 of 15 queries of a seed asked for the
+same spot on the demonstrated trunk). The epistemic entropy itself is not used:
+it ranks far-away starts first, whose long demonstrations re-partition the
+mixture before they repair anything (README, the maze's early rounds).
 
 Ties keep the candidates' draw order; predicted successes rank after every
 failure (score 0). A batch of :math:`k` is spread out like
@@ -36,7 +46,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._options import check_float
+from ._options import check_bool, check_float
 from ._select import SpreadRolloutStrategy
 from .base import QueryContext, StrategyResult
 from .coverage import farthest_first
@@ -50,14 +60,17 @@ class VisitsStrategy(SpreadRolloutStrategy):
     Args:
         reach: how near a path must come to a candidate's state to count, in units of the
             extent ``s`` (module docstring).
+        novelty: multiply the count by the distance to the nearest demonstrated state.
         n_candidates, fallbacks, radius: as :class:`~planner.strategies._select.SpreadRolloutStrategy`.
     """
 
     name = "visits"
 
-    def __init__(self, n_candidates: int = 200, fallbacks: int = 4, radius: float = 0.125, reach: float = 0.05):
+    def __init__(self, n_candidates: int = 200, fallbacks: int = 4, radius: float = 0.125, reach: float = 0.05,
+                 novelty: bool = True):
         super().__init__(n_candidates, fallbacks, radius)
         self.reach = check_float("reach", reach, nonneg=True)
+        self.novelty = check_bool("novelty", novelty)
 
     def query(self, context: QueryContext, k: int = 1) -> StrategyResult:
         self._check(context, k)
@@ -78,6 +91,9 @@ class VisitsStrategy(SpreadRolloutStrategy):
         score = np.zeros(len(C))
         for n, hits in enumerate(tree.query_ball_point(firsts, self.reach)):
             score[F[n]] = len(np.unique(owner[hits]))
+        demonstrated = np.asarray(context.demonstrated, dtype=float)
+        if self.novelty and demonstrated.ndim == 2 and len(demonstrated) and demonstrated.shape[1] == firsts.shape[1]:
+            score[F] *= cKDTree(demonstrated / scale).query(firsts)[0]
         order = self._order(X, score, k)
         return StrategyResult(queries=C[order], scores=score[order], info=info)
 

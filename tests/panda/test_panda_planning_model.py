@@ -211,7 +211,7 @@ def test_boxes_overlap_against_a_linear_program():
         OrientedBox(np.zeros(3), 2 * np.eye(3), np.ones(3))
 
 
-@pytest.mark.parametrize("name", ["rollout_uncertainty", "coverage"])
+@pytest.mark.parametrize("name", ["rollout_uncertainty", "visits"])
 def test_rollout_strategies_run_on_the_panda_with_its_planning_model(worlds, demonstrations, name):
     """The loop uses the kinematic model on the Panda: the monitor, ``auto``'s choice and the rollout
     strategies; every query is an admissible start; the kind's default stays ``random`` (measured)."""
