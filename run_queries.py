@@ -59,9 +59,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<task>-<timestamp>)")
     p.add_argument("--iterations", type=int, default=0, help="rounds of query -> demonstration -> refit (default 0: plan only)")
     p.add_argument("--strategy", default=None,
-                   help="query strategy, or several separated by commas: paper, random, coverage, rollout_uncertainty, frontier, staged; "
+                   help="query strategy, or several separated by commas: paper, random, coverage, rollout_uncertainty, frontier, staged, "
+                        "visits; "
                         "'both' = the default and random (default: the task kind's own (random on the Panda), else "
-                        "rollout_uncertainty where the task has a planning model, else random; 'both' is then random and paper "
+                        "visits where the task has a planning model, else random; 'both' is then random and paper "
                         "where random is the default)")
     p.add_argument("--batch", type=int, default=1, help="demonstrations per round (default 1)")
     p.add_argument("--until", action="store_true",

@@ -22,7 +22,7 @@ pins its agreement with MuJoCo) or by MuJoCo rollouts (``--evaluator mujoco``,
 ~15x slower). Strategies never see the held-out starts or the evaluator.
 
     python bench/learning_curves.py                               # full: 3 layouts x 10 seeds x 15 rounds
-    python bench/learning_curves.py --seeds 2 --rounds 2 --strategies coverage,random   # reduced (CI)
+    python bench/learning_curves.py --seeds 2 --rounds 2 --strategies visits,random     # reduced (CI)
     python bench/learning_curves.py --from a.json b.json --out merged               # one table and figure of several runs
 """
 
@@ -49,7 +49,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 LAYOUTS = ("reach2d", "reach2d_corridor", "reach2d_maze")
-STRATEGIES = ("coverage", "paper", "random", "oracle")
+STRATEGIES = ("visits", "paper", "random", "oracle")
 HELD_OUT_SEED, VALIDATION_SEED = 1000, 2000
 
 

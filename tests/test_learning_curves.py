@@ -26,7 +26,7 @@ def _strip(rows):
 def test_reduced_run_is_paired_and_summarised(tmp_path, capsys):
     # 2 seeds x 2 rounds x 2 strategies through the script's own entry point, in 2 processes
     out = tmp_path / "lc"
-    assert lc.main(["--layouts", "reach2d", "--strategies", "coverage,random", "--seeds", "2", "--rounds", "2",
+    assert lc.main(["--layouts", "reach2d", "--strategies", "visits,random", "--seeds", "2", "--rounds", "2",
                     "--held-out", "20", "--jobs", "2", "--out", str(out)]) == 0
     data = json.loads(out.with_suffix(".json").read_text())
     rows = data["rows"]
@@ -41,9 +41,9 @@ def test_reduced_run_is_paired_and_summarised(tmp_path, capsys):
         assert len({r["success"] for r in mine if r["round"] == 0}) == 1
     assert out.with_suffix(".png").stat().st_size > 5_000
     text = capsys.readouterr().out
-    assert "coverage − random" in text and "demonstrations to reach 80 % / 90 %" in text
+    assert "visits − random" in text and "demonstrations to reach 80 % / 90 %" in text
     summ = data["summary"]["reach2d"]
-    d = summ["paired_to_random"]["coverage"]
+    d = summ["paired_to_random"]["visits"]
     assert d[0] == [0.0, 0.0] and len(d) == 3
 
 

@@ -138,7 +138,7 @@ def test_a_strategy_that_needs_a_model_is_refused_without_one():
         ActiveLearner(NoModel(task), strategy="coverage")
     from planner.loop import default_strategy
 
-    assert default_strategy(NoModel(task)) == "random" and default_strategy(Point2DWorld(task)) == "rollout_uncertainty"
+    assert default_strategy(NoModel(task)) == "random" and default_strategy(Point2DWorld(task)) == "visits"
 
 
 def test_batch_demonstrates_k_distinct_queries_per_round():

@@ -52,7 +52,7 @@ STRATEGIES: dict[str, type[QueryStrategy]] = {
 
 #: The strategy of ``run_queries.py`` and :class:`planner.loop.ActiveLearner` when none is named
 #: (set from the learning-curve benchmark, README).
-DEFAULT_STRATEGY = "rollout_uncertainty"
+DEFAULT_STRATEGY = "visits"
 
 
 def make_strategy(name: str | QueryStrategy, **options) -> QueryStrategy:

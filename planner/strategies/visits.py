@@ -39,6 +39,8 @@ failure (score 0). A batch of :math:`k` is spread out like
 every candidate is predicted to succeed, the strategy falls back to the
 candidates farthest from every demonstrated state (and from each other).
 ``info["predicted_success"]`` is the fraction of candidates predicted to succeed.
+The default strategy where the task has a planning model (learning-curve
+benchmark, README).
 """
 
 from __future__ import annotations
