@@ -107,24 +107,33 @@ class BatchCollisionCheck:
         self._self_pairs = np.flatnonzero(~self._b_obstacle)
         self._request = fcl.CollisionRequest()
 
-    def candidates(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def candidates(self, R: np.ndarray, p: np.ndarray, inflate: float = 0.0) -> np.ndarray:
         """``(N, n_pairs)`` whether each pair's boxes overlap, for body poses ``(R, p)`` of :class:`BodyPoses`.
 
         A cheaper test first: each body's box lies in the sphere of radius ``‖e‖`` about its centre, so a
         pair is disjoint when that sphere misses the obstacle's box (or the other body's sphere); the
         separating-axis test runs on the rest.
+
+        With ``inflate = δ > 0`` the second box of each pair (the obstacle's, or the other body's) is
+        grown by ``δ`` along each of its axes; it then contains every point within ``δ`` of the
+        box, so ``False`` proves the pair's signed distance ``> δ``.
         """
+        inflate = float(inflate)
+        if not (np.isfinite(inflate) and inflate >= 0):
+            raise InvalidInputError(f"inflate must be finite and >= 0, got {inflate!r}")
         n = len(R)
         centre = p + np.einsum("nbij,bj->nbi", R, self._local_centre)
         a, b = self._a, self._b
         maybe = np.zeros((n, len(a)), dtype=bool)
         ko, ks = self._obstacle_pairs, self._self_pairs
         oc, oa, oe = self._obstacle_box
+        oe = oe + inflate
         local = np.einsum("kji,nkj->nki", oa, centre[:, a[ko]] - oc)
         gap = np.maximum(np.abs(local) - oe, 0.0)
         maybe[:, ko] = np.einsum("nki,nki->nk", gap, gap) <= self._radius[a[ko]] ** 2
         d = centre[:, a[ks]] - centre[:, b[ks]]
-        maybe[:, ks] = np.einsum("nki,nki->nk", d, d) <= (self._radius[a[ks]] + self._radius[b[ks]]) ** 2
+        maybe[:, ks] = np.einsum("nki,nki->nk", d, d) <= (self._radius[a[ks]] + self._radius[b[ks]]
+                                                                + inflate) ** 2
         i, k = np.nonzero(maybe)
         if len(i) == 0:
             return maybe
@@ -136,7 +145,7 @@ class BatchCollisionCheck:
         kb_body = np.where(obst, 0, kb)
         cb = np.where(obst[:, None], oc[row], centre[i, kb_body])
         Ab = np.where(obst[:, None, None], oa[row], R[i, kb_body] @ self._local_axes[kb_body])
-        eb = np.where(obst[:, None], oe[row], self._half[kb_body])
+        eb = np.where(obst[:, None], oe[row], self._half[kb_body] + inflate)
         maybe[i, k] = boxes_overlap(centre[i, ka], axes_a, self._half[ka], cb, Ab, eb)
         return maybe
 

@@ -261,12 +261,33 @@ class CollisionWorld:
         q = self._check(q)
         if self._cache_q is not None and np.array_equal(q, self._cache_q):
             return self._cache[0].copy(), self._cache[1].copy()
+        d, J = self._distances_and_jacobian(q, np.arange(len(self._pairs)))
+        self._cache_q, self._cache = q.copy(), (d, J)
+        return d.copy(), J.copy()
+
+    def pair_distances_and_jacobian(self, q: np.ndarray, pairs) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`distances_and_jacobian` of the pairs ``pairs`` (indices into :attr:`pairs`) only.
+
+        Args:
+            q: ``(7,)`` configuration.
+            pairs: ``(m,)`` pair indices.
+
+        Returns:
+            ``(d (m,), J (m, 7))``, the rows of the full result.
+        """
+        q = self._check(q)
+        pairs = np.asarray(pairs, dtype=int).reshape(-1)
+        if np.any((pairs < 0) | (pairs >= len(self._pairs))):
+            raise InvalidInputError(f"pair indices must lie in [0, {len(self._pairs)}), got {pairs.tolist()}")
+        return self._distances_and_jacobian(q, pairs)
+
+    def _distances_and_jacobian(self, q: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         model, data = self.panda.model, self._data
         pin.computeJointJacobians(model, data, q)  # also runs forward kinematics
         self._place()
-        found = [self._distance(a, b, obst) for a, b, obst in self._pairs]
-        d = np.array([f[0] for f in found])
-        pa, pb = np.array([f[1] for f in found]), np.array([f[2] for f in found])
+        found = [self._distance(*self._pairs[k]) for k in pairs]
+        d = np.array([f[0] for f in found]).reshape(-1)
+        pa, pb = np.array([f[1] for f in found]).reshape(-1, 3), np.array([f[2] for f in found]).reshape(-1, 3)
         diff = pa - pb
         norm = np.linalg.norm(diff, axis=1)
         defined = norm >= 1e-12
@@ -276,12 +297,11 @@ class CollisionWorld:
         # world-aligned Jacobian of joint j. In pinocchio's WORLD convention (linear part
         # at the world origin, data.J after computeJointJacobians) the same row is
         # [n, p × n]ᵀ data.J restricted to the columns of j's support (zero for the world, j = 0).
-        ja, jb = self._pair_joints
+        ja, jb = self._pair_joints[0][pairs], self._pair_joints[1][pairs]
         rows_a = np.hstack([n, _cross(pa, n)]) @ data.J
         rows_b = np.hstack([n, _cross(pb, n)]) @ data.J
         J = rows_a * self._support_mask[ja] - rows_b * self._support_mask[jb]
-        self._cache_q, self._cache = q.copy(), (d, J)
-        return d.copy(), J.copy()
+        return d, J
 
     def min_distance(self, q: np.ndarray) -> float:
         """Smallest signed distance over all pairs (m)."""
