@@ -23,7 +23,9 @@ stacked Jacobian ``J = [J_φ; J_r]`` (6 × 7) and the task velocity
            + \big(I - J^{+} J\big)\, k_n (q_n - q),
 
 where ``J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹`` and ``q_n`` is the posture (the target
-configuration). The yaw error is not wrapped: ψ ∈ (−π, π], and the task's
+configuration). With a :class:`~robot.panda.clearance_barrier.ClearanceBarrier` the
+command is then filtered on the robot's own FCL clearances (its metric ``JᵀJ + εI``
+deflects in the null space first). The yaw error is not wrapped: ψ ∈ (−π, π], and the task's
 headings stay away from ±π.
 """
 
@@ -123,10 +125,11 @@ class TaskSpacePolicy:
         damping: ``λ`` of the damped least squares.
         tilt_gain: ``k_r`` (1/s) of the tilt hold.
         posture_gain: ``k_n`` (1/s) of the null-space pull.
+        barrier: an optional :class:`~robot.panda.clearance_barrier.ClearanceBarrier` filtering the command.
     """
 
     def __init__(self, policy, features: CupFeatures, posture, *, damping: float = 0.02,
-                 tilt_gain: float = 5.0, posture_gain: float = 1.0):
+                 tilt_gain: float = 5.0, posture_gain: float = 1.0, barrier=None):
         posture = np.asarray(posture, dtype=float)
         if posture.shape != (features.nq,) or not np.all(np.isfinite(posture)):
             raise InvalidInputError(f"posture must be {features.nq} finite joint angles, got {posture.tolist()}")
@@ -139,6 +142,7 @@ class TaskSpacePolicy:
         self.damping = float(damping)
         self.tilt_gain = float(tilt_gain)
         self.posture_gain = float(posture_gain)
+        self.barrier = barrier
 
     def joint_velocity(self, q, v) -> np.ndarray:
         """``q̇`` (7,) realising the feature velocity ``v`` (4,) at ``q`` while holding the cup upright."""
@@ -160,7 +164,8 @@ class TaskSpacePolicy:
         pinv = Jt @ np.linalg.solve(JJt, np.broadcast_to(np.eye(m), (n, m, m)))
         null = np.eye(nq) - pinv @ J
         posture = self.posture_gain * (self.posture - Q)
-        return (pinv @ target[:, :, None] + null @ posture[:, :, None])[..., 0].reshape(n, nq)
+        U = (pinv @ target[:, :, None] + null @ posture[:, :, None])[..., 0].reshape(n, nq)
+        return U if self.barrier is None else self.barrier.filter(Q, U, J)
 
     def predict(self, Q) -> np.ndarray:
         Q = self.features._configurations(Q)

@@ -22,6 +22,7 @@ from robot.tasks.panda import HELD_OUT_N, HELD_OUT_SEED
 from .feasibility import feasibility_margin
 from .kinematics import symbolic_fk
 from .model import HAND_FRAME, load_panda
+from .clearance_barrier import ClearanceBarrier
 from .planning_model import ArmPlanningModel
 from .problem import DEFAULTS, panda_problem
 from .rollout import rollout, scene_for, success_rate, world_for
@@ -72,14 +73,18 @@ class PandaWorld:
         task: the task.
         seed: seeds the teacher's command noise.
         noise: std of the teacher's command noise (rad/s).
+        barrier: filter the executed task-space commands with the FCL clearance barrier
+            (:class:`robot.panda.clearance_barrier.ClearanceBarrier`, its :meth:`~ClearanceBarrier.for_task`
+            settings), in the MuJoCo rollouts and the planning model alike.
 
     Attributes:
         defaults: the kind's BGMM and planner settings (:data:`robot.panda.problem.DEFAULTS`).
+        barrier: the :class:`~robot.panda.clearance_barrier.ClearanceBarrier` of :meth:`executable`, or ``None``.
     """
 
     defaults = DEFAULTS
 
-    def __init__(self, task: PandaTask, seed: int = 0, noise: float = 0.0):
+    def __init__(self, task: PandaTask, seed: int = 0, noise: float = 0.0, barrier: bool = True):
         self.task = task
         self.panda = load_panda()
         self.collision = world_for(task)
@@ -89,6 +94,7 @@ class PandaWorld:
         self.features = CupFeatures(self.panda, task.cup.placement)
         self.policy_space = task.policy_space
         self._kinematic_model: ArmPlanningModel | None = None
+        self.barrier = ClearanceBarrier.for_task(task, self.collision) if barrier else None
         self.sampler = (RegionStartSampler(task, self.feasibility_margin, self.features)
                         if task.region_of_interest is not None else None)
 
@@ -114,9 +120,10 @@ class PandaWorld:
         return np.asarray(goal_configuration(self.task), dtype=float)
 
     def executable(self, policy):
-        """``policy`` as a joint-velocity command: itself (joint space) or through the IK layer (task space)."""
+        """``policy`` as a joint-velocity command: itself (joint space) or through the IK layer (task space),
+        there filtered by :attr:`barrier` (the MuJoCo rollouts and the planning model both execute this)."""
         if self.policy_space == "task":
-            return TaskSpacePolicy(policy, self.features, goal_configuration(self.task))
+            return TaskSpacePolicy(policy, self.features, goal_configuration(self.task), barrier=self.barrier)
         return policy
 
     @staticmethod

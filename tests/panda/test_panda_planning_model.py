@@ -93,14 +93,28 @@ def test_verdicts_agree_with_mujoco_on_100_starts(worlds, policies, space):
 
 @pytest.mark.parametrize("space", SPACES)
 def test_batch_equals_one_by_one(worlds, policies, starts, space):
-    # the policy's batched linear algebra may round the last bit differently with the batch size
-    model = worlds[space].kinematic_model()
-    batch = model.simulate(policies[space], starts[:6], record=True)
-    for i, s in enumerate(starts[:6]):
-        one = model.simulate(policies[space], s[None], record=True)
-        assert one.verdicts[0] == batch.verdicts[i] and one.steps[0] == batch.steps[i]
-        np.testing.assert_allclose(one.configurations[0], batch.configurations[i], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(one.paths[0], batch.paths[i], rtol=0, atol=1e-12)
+    """Without the clearance barrier the batch is the rows one by one, to round-off.
+
+    The policy's batched linear algebra may round the last bit differently with the batch size; through
+    the barrier that bit can grow: FCL's GJK distance of two nearly parallel faces carries ~1e-4 m of
+    noise that changes with a 1e-16 change of ``q`` (measured: 0.1 mm on a hand-wall pair at 5 mm, one
+    start of these six then arrived one step later), so with it only the verdicts are compared.
+    """
+    world = worlds[space]
+    barrier, world.barrier = world.barrier, None
+    try:
+        model = world.kinematic_model()
+        batch = model.simulate(policies[space], starts[:6], record=True)
+        for i, s in enumerate(starts[:6]):
+            one = model.simulate(policies[space], s[None], record=True)
+            assert one.verdicts[0] == batch.verdicts[i] and one.steps[0] == batch.steps[i]
+            np.testing.assert_allclose(one.configurations[0], batch.configurations[i], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(one.paths[0], batch.paths[i], rtol=0, atol=1e-12)
+    finally:
+        world.barrier = barrier
+    batch = model.simulate(policies[space], starts[:6])
+    ones = [model.simulate(policies[space], s[None]).verdicts[0] for s in starts[:6]]
+    assert list(batch.verdicts) == ones
 
 
 def test_paths_are_in_the_policy_space_and_configurations_follow_the_kinematic_rule(worlds, policies, starts):
