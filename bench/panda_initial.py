@@ -7,6 +7,7 @@ held-out starts, and prints success and failure reasons per BGMM seed:
 
     python bench/panda_initial.py                          # panda_box, both spaces, seeds 0 1 2
     python bench/panda_initial.py --task my_panda.toml --spaces task --seeds 0
+    python bench/panda_initial.py --spaces task --stabilizer calibrated --no-barrier
 """
 
 from __future__ import annotations
@@ -36,8 +37,11 @@ def main(argv=None) -> int:
     p.add_argument("--spaces", default="task,joint")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--n-components", type=int, default=20)
+    p.add_argument("--stabilizer", choices=("fixed", "calibrated"), default="fixed",
+                   help="the LQR's own covariance, or fitted to the demonstrations' residuals")
+    p.add_argument("--no-barrier", action="store_true", help="execute without the clearance barrier")
     args = p.parse_args(argv)
-    from models import BGMMPolicy, ProductOfExperts
+    from models import BGMMPolicy, CalibratedTracker, ProductOfExperts
     from robot.registry import make_world
     from robot.tasks import load_task
     from robot.tasks.loader import task_from_dict
@@ -50,13 +54,18 @@ def main(argv=None) -> int:
         data["policy"] = {"space": space}
         task = task_from_dict(data, f"{base.source} (policy space {space})")
         world = make_world(task, seed=0)
+        if args.no_barrier:
+            world.barrier = None
         held = world.held_out_starts()
         demos = [world.to_policy_space(world.demonstrate(q)) for q in world.initial_starts()]
         S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
         for seed in args.seeds:
             t0 = time.perf_counter()
             policy = BGMMPolicy(args.n_components, random_state=seed).fit(S, A)
-            outs = [world.rollout(ProductOfExperts(policy, world.stabilizer()), q) for q in held]
+            tracker = world.stabilizer()
+            if args.stabilizer == "calibrated":
+                tracker = CalibratedTracker(tracker).fit(S, A)
+            outs = [world.rollout(ProductOfExperts(policy, tracker), q) for q in held]
             reasons = Counter(o.reason for o in outs if o.reason)
             print(f"| {space} | {seed} | {np.mean([o.success for o in outs]):.2f} ({len(held)} starts) | "
                   f"{', '.join(f'{k} {v}' for k, v in reasons.most_common())} | {time.perf_counter() - t0:.0f} |",

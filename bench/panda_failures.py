@@ -1,0 +1,107 @@
+#!/usr/bin/env python
+"""Why the Panda's initial task-space model fails: per failing held-out start, the contact, where, and the clearance.
+
+Fits the BGMM on the task's initial demonstrations (task space), rolls the product of experts
+with the LQR tracker out in MuJoCo from the held-out starts, and for every failed rollout
+records MuJoCo's contact pair, the time of failure, the cup's distance to the target then,
+and the FCL clearance profile of the visited configurations (the smallest signed distance per
+step, with its pair). Prints a table of failure modes and writes the rows as JSON:
+
+    python bench/panda_failures.py --seed 0 --out /tmp/failures.json
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+from collections import Counter  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+def _link(name: str) -> str:
+    """A MuJoCo geom name shortened to its body (``panda_link5_c2`` -> ``link5``)."""
+    for key in ("link0", "link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "finger", "cup"):
+        if key in name:
+            return key
+    return name
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--task", default="panda_box")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-components", type=int, default=20)
+    p.add_argument("--out", default=None)
+    p.add_argument("--stabilizer", choices=("fixed", "calibrated"), default="fixed")
+    p.add_argument("--no-barrier", action="store_true", help="execute without the clearance barrier")
+    p.add_argument("--barrier", default="", help="ClearanceBarrier.for_task options, e.g. reach=0.04,rate=0.2")
+    args = p.parse_args(argv)
+    from models import BGMMPolicy, CalibratedTracker, ProductOfExperts
+    from robot.panda.clearance_barrier import ClearanceBarrier
+    from robot.registry import make_world
+    from robot.tasks import load_task
+
+    task = load_task(args.task)
+    world = make_world(task, seed=0)
+    options = {k: float(v) for k, v in (kv.split("=") for kv in args.barrier.split(",") if kv)}
+    world.barrier = None if args.no_barrier else ClearanceBarrier.for_task(task, world.collision, **options)
+    held = world.held_out_starts()
+    demos = [world.to_policy_space(world.demonstrate(q)) for q in world.initial_starts()]
+    S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
+    tracker = world.stabilizer() if args.stabilizer == "fixed" else CalibratedTracker(world.stabilizer()).fit(S, A)
+    policy = ProductOfExperts(BGMMPolicy(args.n_components, random_state=args.seed).fit(S, A), tracker)
+    cw = world.collision
+    margin = task.tolerances.collision_margin
+    rows = []
+    for i, q0 in enumerate(held):
+        out = world.rollout(policy, q0)
+        Q = out.states
+        D = np.array([cw.distances(q) for q in Q])  # (T+1, pairs)
+        k = D.argmin(axis=1)
+        cup_err = np.linalg.norm(world.features(Q)[:, :3] - task.target.position, axis=1)
+        below = np.flatnonzero(D.min(axis=1) < margin)
+        first = int(below[0]) if len(below) else None
+        row = {
+            "start": i, "reason": out.reason, "success": bool(out.success), "time": out.info["time"],
+            "final_cup_error": out.info["final_cup_error"], "start_cup_error": float(cup_err[0]),
+            "start_phi": world.features(Q[:1])[0].tolist(),
+            "contacts": out.info["contacts"],
+            "contact_bodies": sorted({f"{_link(a)}|{_link(b)}" for a, b in out.info["contacts"]}),
+            "min_clearance": float(D.min()),
+            "min_pair": list(cw.pairs[int(k[D.min(axis=1).argmin()])]),
+            "min_time": float(D.min(axis=1).argmin() * task.dt),
+            "first_below_margin": None if first is None else {
+                "time": first * task.dt, "cup_error": float(cup_err[first]), "pair": list(cw.pairs[int(k[first])]),
+                "d": float(D[first].min())},
+            "clearance_profile": D.min(axis=1).round(4).tolist(),
+            "closest_pair_profile": [" / ".join(cw.pairs[int(j)]) for j in k],
+            "cup_error_profile": cup_err.round(4).tolist(),
+            "cup_z_final": float(world.features(Q[-1:])[0, 2]),
+        }
+        rows.append(row)
+        print(f"{i:2d} {out.reason or 'success':9s} t={row['time']:.2f} err={row['final_cup_error']:.3f} "
+              f"z={row['cup_z_final']:.3f} contacts={row['contact_bodies']} minFCL={row['min_clearance']:.4f} "
+              f"{row['min_pair']}", flush=True)
+    n = len(rows)
+    print(f"\nheld-out success {np.mean([r['success'] for r in rows]):.2f} ({n} starts)")
+    print("reasons:", dict(Counter(r["reason"] or "success" for r in rows)))
+    print("contact bodies:", dict(Counter(c for r in rows for c in r["contact_bodies"])))
+    if args.out:
+        Path(args.out).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
