@@ -70,9 +70,14 @@ def goal_configuration(task: PandaTask) -> np.ndarray:
 
     ``task.target.configuration`` if given, otherwise an upright IK
     (:func:`robot.panda.kinematics.solve_cup_ik`) with heading
-    ``task.target.yaw``: first without collisions from the initial start
-    whose cup is nearest the target, then from that solution with clearance
-    ``≥ task.teacher_clearance`` (default ``collision_margin + 1 cm``).
+    ``task.target.yaw``: first without collisions from every initial start,
+    keeping the solution nearest (in joint space) to the start it came from —
+    the posture of the demonstrations' family, which the task-space IK layer
+    then pulls its null space toward (IPOPT from the start whose *cup* is
+    nearest can swing the base and elbow round: measured on a target raised
+    4 cm, joint 1 at 2.43 rad against −0.79 rad) — then from that solution
+    with clearance ``≥ task.teacher_clearance`` (default ``collision_margin + 1 cm``);
+    the next nearest free solution when that fails.
 
     Raises:
         SolverError: no IK solution was found.
@@ -81,20 +86,23 @@ def goal_configuration(task: PandaTask) -> np.ndarray:
         return task.target.configuration
     panda, world = load_panda(), world_for(task)
     fk = symbolic_fk(panda, HAND_FRAME, task.cup.placement)
-    cups = np.array([task.cup_pose(q)[0] for q in task.starts])
-    q0 = task.starts[int(np.argmin(np.linalg.norm(cups - task.target.position, axis=1)))]
-    free = solve_cup_ik(fk, task.target.position, q0, panda.lower, panda.upper, yaw=task.target.yaw)
+    free = []
+    for q0 in task.starts:
+        res = solve_cup_ik(fk, task.target.position, q0, panda.lower, panda.upper, yaw=task.target.yaw)
+        if res.success:
+            free.append((float(np.linalg.norm(res.q - q0)), res.q))
     distances = NumericCallback("goal_distances", 7, world.n_pairs, fun_and_jac=world.distances_and_jacobian)
-    res = solve_cup_ik(
-        fk, task.target.position, free.q, panda.lower, panda.upper, yaw=task.target.yaw,
-        constraint=distances,
-        constraint_lower=task.tolerances.collision_margin + 0.01 if task.teacher_clearance is None else task.teacher_clearance,
-    )
-    if not res.success:
-        raise SolverError(
-            f"no goal configuration for the target {task.target.position.tolist()}: IK ended with "
-            f"{res.status} (position error {res.position_error:.4f} m, tilt {res.tilt:.4f} rad)"
-        )
+    clearance = task.tolerances.collision_margin + 0.01 if task.teacher_clearance is None else task.teacher_clearance
+    res = None
+    for _, q_free in sorted(free, key=lambda f: f[0]):
+        res = solve_cup_ik(fk, task.target.position, q_free, panda.lower, panda.upper, yaw=task.target.yaw,
+                           constraint=distances, constraint_lower=clearance)
+        if res.success:
+            break
+    if res is None or not res.success:
+        detail = ("no upright IK from any initial start" if res is None else
+                  f"IK ended with {res.status} (position error {res.position_error:.4f} m, tilt {res.tilt:.4f} rad)")
+        raise SolverError(f"no goal configuration for the target {task.target.position.tolist()}: {detail}")
     q = res.q.copy()
     q.setflags(write=False)
     return q

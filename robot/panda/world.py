@@ -39,7 +39,7 @@ __all__ = ["HELD_OUT_SEED", "N_HELD_OUT", "PandaWorld", "held_out_cache_path", "
 #: :data:`robot.tasks.panda.HELD_OUT_N`, :data:`robot.tasks.panda.HELD_OUT_SEED`).
 N_HELD_OUT, HELD_OUT_SEED = HELD_OUT_N, HELD_OUT_SEED
 #: Bump when the generator changes, so that stale disk caches are not reused.
-_HELD_OUT_VERSION = 2
+_HELD_OUT_VERSION = 3
 #: Uniform samples drawn per batch by :meth:`PandaWorld.random_start`, and the most batches tried.
 _BATCH = 4096
 _MAX_BATCHES = 1000

@@ -148,6 +148,23 @@ def test_goal_configuration_by_ik_when_the_task_has_none(task):
     q = goal_configuration(other)
     assert np.linalg.norm(other.cup_pose(q)[0] - other.target.position) < 1e-3
     assert infeasibility(other, q) is None
+    # the demonstrations' posture family: the file's hand-checked goal (measured: within 0.014 rad)
+    assert np.abs(q - task.target.configuration).max() < 0.05
+
+
+def test_goal_configuration_of_a_raised_target_keeps_the_posture_family(task):
+    """4 cm higher: IPOPT from the start with the nearest cup alone swung joint 1 to 2.43 rad (measured)."""
+    from robot.panda.teacher import goal_configuration
+    from robot.tasks.panda import PandaTask
+
+    data = task.to_dict()
+    del data["target"]["configuration"]
+    data["target"]["position"] = [0.6, 0.0, 0.395]
+    other = PandaTask.from_dict(data, "raised-target")
+    q = goal_configuration(other)
+    assert np.linalg.norm(other.cup_pose(q)[0] - other.target.position) < 1e-3
+    assert infeasibility(other, q) is None
+    assert np.abs(q - task.target.configuration).max() < 0.5
 
 
 def test_pre_insertion_point_is_outside_the_box(task):
