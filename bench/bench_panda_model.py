@@ -72,7 +72,8 @@ def fitted_policy(world: PandaWorld, demonstrations) -> ProductOfExperts:
     demos = [world.to_policy_space(d) for d in demonstrations]
     S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
     policy = BGMMPolicy(world.defaults["n_components"], random_state=0).fit(S, A)
-    return ProductOfExperts(policy, CalibratedTracker(world.stabilizer()).fit(S, A))
+    tracker = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor")).fit(S, A)
+    return ProductOfExperts(policy, tracker)
 
 
 def bench_model(world: PandaWorld, policy, starts: np.ndarray) -> dict:

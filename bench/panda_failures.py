@@ -38,12 +38,28 @@ def _link(name: str) -> str:
     return name
 
 
+def add_random_demonstrations(world, demos: list, count: int, rng: np.random.Generator) -> list:
+    """``demos`` and then the teacher's demonstrations from random region starts until there are ``count``
+    (a start the teacher fails from is skipped)."""
+    from models.errors import ActiveBGMMError
+
+    demos = list(demos)
+    while len(demos) < count:
+        try:
+            demos.append(world.demonstrate(world.random_start(rng)))
+        except ActiveBGMMError:
+            continue
+    return demos
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--task", default="panda_box")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-components", type=int, default=20)
     p.add_argument("--out", default=None)
+    p.add_argument("--random-demos", type=int, default=0,
+                   help="add this many teacher demonstrations from random region starts (generator seeded with --seed)")
     p.add_argument("--stabilizer", choices=("fixed", "calibrated"), default="fixed")
     p.add_argument("--no-barrier", action="store_true", help="execute without the clearance barrier")
     p.add_argument("--barrier", default="", help="ClearanceBarrier.for_task options, e.g. reach=0.04,rate=0.2")
@@ -58,9 +74,13 @@ def main(argv=None) -> int:
     options = {k: float(v) for k, v in (kv.split("=") for kv in args.barrier.split(",") if kv)}
     world.barrier = None if args.no_barrier else ClearanceBarrier.for_task(task, world.collision, **options)
     held = world.held_out_starts()
-    demos = [world.to_policy_space(world.demonstrate(q)) for q in world.initial_starts()]
+    demos = [world.demonstrate(q) for q in world.initial_starts()]
+    demos = [world.to_policy_space(d) for d in
+             add_random_demonstrations(world, demos, len(demos) + args.random_demos, np.random.default_rng(args.seed))]
     S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
-    tracker = world.stabilizer() if args.stabilizer == "fixed" else CalibratedTracker(world.stabilizer()).fit(S, A)
+    tracker = world.stabilizer()
+    if args.stabilizer == "calibrated":
+        tracker = CalibratedTracker(tracker, anchor=world.defaults.get("tracker_anchor")).fit(S, A)
     policy = ProductOfExperts(BGMMPolicy(args.n_components, random_state=args.seed).fit(S, A), tracker)
     cw = world.collision
     margin = task.tolerances.collision_margin

@@ -83,18 +83,30 @@ class CalibratedTracker:
     BGMM's own mean may settle short of it, and far from the data, where the
     BGMM's (total, Student-t) covariance is large.
 
+    **Anchored fit** (``anchor = f``): where the residuals are not monotone in the
+    distance (a teacher that goes around obstacles at mid range and travels
+    straight far away), the joint fit can end at ``a ≈ 0`` with ``b`` the mean
+    residual everywhere, and the tracker is then weakest exactly where it is
+    exact. The anchored fit measures ``b`` where it applies: the mean residual of
+    the fraction ``f`` of the pairs nearest the goal, then ``a`` by least squares of
+    :math:`r_t - b` on :math:`d_t^2` through the origin (same clips).
+
     Args:
         tracker: the :class:`LinearTracker` whose mean is kept.
         floor: smallest ``b`` (variance at the goal).
+        anchor: ``None`` (the joint fit) or the fraction ``f ∈ (0, 1)`` of the anchored fit.
     """
 
-    def __init__(self, tracker: LinearTracker, floor: float = 1e-4):
+    def __init__(self, tracker: LinearTracker, floor: float = 1e-4, anchor: float | None = None):
         if not isinstance(tracker, LinearTracker):
             raise InvalidInputError(f"tracker must be a LinearTracker, got {type(tracker).__name__}")
         if not (np.isfinite(floor) and floor > 0):
             raise InvalidInputError(f"floor must be finite and > 0, got {floor!r}")
+        if anchor is not None and not (np.isfinite(anchor) and 0 < anchor < 1):
+            raise InvalidInputError(f"anchor must be None or a fraction in (0, 1), got {anchor!r}")
         self.tracker = tracker
         self.floor = float(floor)
+        self.anchor = None if anchor is None else float(anchor)
         self.goal = tracker.goal
         self.dt = tracker.dt
 
@@ -113,9 +125,15 @@ class CalibratedTracker:
             raise InvalidInputError(f"the calibration needs at least 2 pairs, got {len(S)}")
         resid = np.mean((A - self.tracker.mean(S)) ** 2, axis=1)
         d2 = np.sum((S - self.goal) ** 2, axis=1)
-        coef, *_ = np.linalg.lstsq(np.stack([d2, np.ones_like(d2)], axis=1), resid, rcond=None)
-        self.slope_ = float(max(coef[0], 1e-6))
-        self.offset_ = float(max(coef[1], self.floor))
+        if self.anchor is None:
+            coef, *_ = np.linalg.lstsq(np.stack([d2, np.ones_like(d2)], axis=1), resid, rcond=None)
+            self.slope_ = float(max(coef[0], 1e-6))
+            self.offset_ = float(max(coef[1], self.floor))
+            return self
+        near = np.argsort(d2, kind="stable")[: max(2, int(np.ceil(self.anchor * len(d2))))]
+        self.offset_ = float(max(np.mean(resid[near]), self.floor))
+        slope = np.sum((resid - self.offset_) * d2) / np.sum(d2 ** 2) if np.any(d2 > 0) else 0.0
+        self.slope_ = float(max(slope, 1e-6))
         return self
 
     def mean(self, X) -> np.ndarray:

@@ -236,6 +236,7 @@ class ActiveLearner:
             if not self.demonstrations:
                 raise InvalidInputError("demonstrations: need at least one demonstration")
         self._base_tracker = world.stabilizer()
+        self._tracker_anchor = defaults.get("tracker_anchor")  # the kind's CalibratedTracker fit (None: joint)
         self.tracker = self._base_tracker
         self._fit()
         self._planner: QueryPlanner | None = None
@@ -282,7 +283,7 @@ class ActiveLearner:
         """
         states, actions = self._data()
         self.policy.fit(states, actions)
-        calibrated = CalibratedTracker(self._base_tracker).fit(states, actions)
+        calibrated = CalibratedTracker(self._base_tracker, anchor=self._tracker_anchor).fit(states, actions)
         choice = "calibrated" if self.stabilizer in ("auto", "calibrated") else "fixed"
         self._monitor_rate = None  # the monitor of this fit, computed once (here with auto, else on first use)
         if self.stabilizer == "auto" and self.model is not None:

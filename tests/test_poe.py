@@ -182,6 +182,26 @@ class TestCalibratedTracker:
         assert_allclose(cov[:, 0, 1], 0.0)
         assert t.covariance_at(S[0]).shape == (2, 2)
 
+    def test_anchored_fit_measures_the_goal_variance_near_the_goal(self):
+        """Residuals 0.01 within 0.1 of the goal, 1.0 at mid range, 0.0 far away (not monotone in d):
+        the joint fit loses the goal (a clipped, b ≈ the mean); the anchored fit keeps b = 0.01."""
+        from models import CalibratedTracker
+        from models.errors import InvalidInputError
+
+        base = LinearTracker([0.0], 0.05)
+        S = np.r_[np.linspace(0.01, 0.1, 10), np.linspace(0.5, 1.0, 10), np.linspace(2.0, 3.0, 10)][:, None]
+        r = np.r_[np.full(10, 0.01), np.full(10, 1.0), np.zeros(10)]
+        A = base.mean(S) + np.sqrt(r)[:, None]  # per-axis squared residual r (D = 1)
+        joint = CalibratedTracker(base).fit(S, A)
+        assert joint.slope_ == 1e-6 and joint.offset_ > 0.3
+        t = CalibratedTracker(base, anchor=1 / 3).fit(S, A)  # the 10 nearest pairs
+        assert t.offset_ == pytest.approx(0.01)
+        d2 = S[:, 0] ** 2
+        assert t.slope_ == pytest.approx(max(np.sum((r - 0.01) * d2) / np.sum(d2 ** 2), 1e-6))
+        for bad in (0.0, 1.0, np.nan):
+            with pytest.raises(InvalidInputError, match="anchor"):
+                CalibratedTracker(base, anchor=bad)
+
     def test_floor_and_errors(self):
         from models import CalibratedTracker
         from models.errors import InvalidInputError, NotFittedError

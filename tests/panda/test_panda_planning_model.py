@@ -47,7 +47,8 @@ def policies(worlds, demonstrations):
         demos = [world.to_policy_space(d) for d in demonstrations]
         S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
         policy = BGMMPolicy(world.defaults["n_components"], random_state=0).fit(S, A)
-        out[space] = ProductOfExperts(policy, CalibratedTracker(world.stabilizer()).fit(S, A))
+        tracker = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor")).fit(S, A)
+        out[space] = ProductOfExperts(policy, tracker)
     return out
 
 
