@@ -43,6 +43,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     from models import BGMMPolicy, CalibratedTracker, ProductOfExperts
     from panda_failures import add_random_demonstrations
+    from planner.loop import auto_stabilizer
     from robot.registry import make_world
     from robot.tasks import load_task
 
@@ -69,10 +70,7 @@ def main(argv=None) -> int:
             bgmm = BGMMPolicy(k, random_state=seed).fit(S, A)
             calibrated = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor")).fit(S, A)
             trackers = {"calibrated": calibrated, "fixed": world.stabilizer()}
-            model = world.planning_model()
-            predicted = {n: float(np.mean(model.simulate(ProductOfExperts(bgmm, t), monitor).verdicts == 0))
-                         for n, t in trackers.items()}
-            auto = "fixed" if predicted["fixed"] > predicted["calibrated"] else "calibrated"
+            auto, predicted = auto_stabilizer(world.planning_model(), bgmm, calibrated, trackers["fixed"], monitor)
             for name in args.trackers.split(","):
                 outs = [world.rollout(ProductOfExperts(bgmm, trackers[name]), q) for q in held]
                 reasons = Counter(o.reason for o in outs if o.reason)

@@ -18,7 +18,7 @@ from .problems import Problem, planner_kwargs
 from .query import QueryPlanner, QueryResult
 from .strategies import DEFAULT_STRATEGY, STRATEGIES, QueryContext, QueryStrategy, StrategyResult, make_strategy
 
-__all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES", "STRATEGY_ALIASES", "STABILIZERS", "default_strategy"]
+__all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES", "STRATEGY_ALIASES", "STABILIZERS", "default_strategy", "auto_stabilizer"]
 
 #: Older names of strategies (``active`` was the paper's rule).
 STRATEGY_ALIASES = {"active": "paper"}
@@ -77,6 +77,15 @@ def default_strategy(world) -> str:
         return own
     has_model = callable(getattr(world, "planning_model", None))
     return DEFAULT_STRATEGY if has_model or not STRATEGIES[DEFAULT_STRATEGY].needs_model else DEFAULT_WITHOUT_MODEL
+
+
+def auto_stabilizer(model, policy, calibrated, fixed, starts) -> tuple[str, dict[str, float]]:
+    """``--stabilizer auto``'s choice: ``("calibrated" | "fixed", rates)``, the tracker whose product of
+    experts with ``policy`` the planning ``model`` predicts to succeed from more of ``starts``
+    (``rates``: each one's predicted success; a tie keeps the calibrated one)."""
+    rates = {name: float(np.mean(model.simulate(ProductOfExperts(policy, tracker), starts).success))
+             for name, tracker in (("calibrated", calibrated), ("fixed", fixed))}
+    return ("fixed" if rates["fixed"] > rates["calibrated"] else "calibrated"), rates
 
 
 @dataclass(frozen=True)
@@ -287,9 +296,7 @@ class ActiveLearner:
         choice = "calibrated" if self.stabilizer in ("auto", "calibrated") else "fixed"
         self._monitor_rate = None  # the monitor of this fit, computed once (here with auto, else on first use)
         if self.stabilizer == "auto" and self.model is not None:
-            rates = {name: self._monitor_success(ProductOfExperts(self.policy, tracker))
-                     for name, tracker in (("calibrated", calibrated), ("fixed", self._base_tracker))}
-            choice = "fixed" if rates["fixed"] > rates["calibrated"] else "calibrated"
+            choice, rates = auto_stabilizer(self.model, self.policy, calibrated, self._base_tracker, self.monitor)
             self._monitor_rate = rates[choice]
         self.stabilizer_used = choice
         self.tracker = calibrated if choice == "calibrated" else self._base_tracker
