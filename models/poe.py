@@ -91,10 +91,21 @@ class CalibratedTracker:
     the fraction ``f`` of the pairs nearest the goal, then ``a`` by least squares of
     :math:`r_t - b` on :math:`d_t^2` through the origin (same clips).
 
+    **Floor-anchored fit** (``anchor = "floor"``): ``b`` is the floor itself and ``a`` the
+    least-squares slope of :math:`r_t - b` on :math:`d_t^2` through the origin. The residuals
+    near the goal measure how the teacher *arrives* (at speed, then stopping), not where the
+    flow ends: the tracker's fixed point is the goal exactly, while the BGMM's conditional mean
+    there is biased by the mixture's smoothing (``|μ_b(x_g)|`` of a few cm/s on the Panda). The
+    product's fixed point moves off the goal by about that bias times :math:`b / (b + σ_b^2)`,
+    so a ``b`` measured from the residuals (anchored, 10 %: ``b ≈ 3–7·10⁻³``) leaves it 0.5–1 cm
+    off and the rollouts settle 2–5 cm short of a 2 cm tolerance once the data grows (README,
+    Panda); at the floor it is 1–2 mm off.
+
     Args:
         tracker: the :class:`LinearTracker` whose mean is kept.
         floor: smallest ``b`` (variance at the goal).
-        anchor: ``None`` (the joint fit) or the fraction ``f ∈ (0, 1)`` of the anchored fit.
+        anchor: ``None`` (the joint fit), the fraction ``f ∈ (0, 1)`` of the anchored fit, or
+            ``"floor"`` (the floor-anchored fit).
     """
 
     def __init__(self, tracker: LinearTracker, floor: float = 1e-4, anchor: float | None = None):
@@ -102,11 +113,13 @@ class CalibratedTracker:
             raise InvalidInputError(f"tracker must be a LinearTracker, got {type(tracker).__name__}")
         if not (np.isfinite(floor) and floor > 0):
             raise InvalidInputError(f"floor must be finite and > 0, got {floor!r}")
-        if anchor is not None and not (np.isfinite(anchor) and 0 < anchor < 1):
-            raise InvalidInputError(f"anchor must be None or a fraction in (0, 1), got {anchor!r}")
+        if not (anchor is None or anchor == "floor" or (isinstance(anchor, (int, float, np.floating))
+                                                         and not isinstance(anchor, bool)
+                                                         and np.isfinite(anchor) and 0 < anchor < 1)):
+            raise InvalidInputError(f"anchor must be None, 'floor' or a fraction in (0, 1), got {anchor!r}")
         self.tracker = tracker
         self.floor = float(floor)
-        self.anchor = None if anchor is None else float(anchor)
+        self.anchor = anchor if anchor is None or anchor == "floor" else float(anchor)
         self.goal = tracker.goal
         self.dt = tracker.dt
 
@@ -130,8 +143,11 @@ class CalibratedTracker:
             self.slope_ = float(max(coef[0], 1e-6))
             self.offset_ = float(max(coef[1], self.floor))
             return self
-        near = np.argsort(d2, kind="stable")[: max(2, int(np.ceil(self.anchor * len(d2))))]
-        self.offset_ = float(max(np.mean(resid[near]), self.floor))
+        if self.anchor == "floor":
+            self.offset_ = self.floor
+        else:
+            near = np.argsort(d2, kind="stable")[: max(2, int(np.ceil(self.anchor * len(d2))))]
+            self.offset_ = float(max(np.mean(resid[near]), self.floor))
         slope = np.sum((resid - self.offset_) * d2) / np.sum(d2 ** 2) if np.any(d2 > 0) else 0.0
         self.slope_ = float(max(slope, 1e-6))
         return self

@@ -198,9 +198,13 @@ class TestCalibratedTracker:
         assert t.offset_ == pytest.approx(0.01)
         d2 = S[:, 0] ** 2
         assert t.slope_ == pytest.approx(max(np.sum((r - 0.01) * d2) / np.sum(d2 ** 2), 1e-6))
-        for bad in (0.0, 1.0, np.nan):
+        for bad in (0.0, 1.0, np.nan, True, "ceiling"):
             with pytest.raises(InvalidInputError, match="anchor"):
                 CalibratedTracker(base, anchor=bad)
+        floor = CalibratedTracker(base, floor=1e-3, anchor="floor").fit(S, A)
+        assert floor.offset_ == 1e-3
+        assert floor.slope_ == pytest.approx(np.sum((r - 1e-3) * d2) / np.sum(d2 ** 2))
+        assert_allclose(floor.covariance_at(S)[:, 0, 0], floor.slope_ * d2 + 1e-3, rtol=1e-12)
 
     def test_floor_and_errors(self):
         from models import CalibratedTracker

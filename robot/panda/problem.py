@@ -28,11 +28,13 @@ __all__ = ["DEFAULTS", "panda_problem"]
 #: The loop's settings of this kind: its default strategy (``random``: the only one measured ahead of
 #: the paper's rule on the Panda, README), the monitor's fixed starts and the rollout strategies'
 #: candidates per round (a region-of-interest start costs ~0.19 s of IK, a kinematic rollout ~14 ms).
-#: ``tracker_anchor``: the calibrated tracker's anchored fit (:class:`models.poe.CalibratedTracker`, the 10 %
-#: of the demonstrated pairs nearest the goal give its variance there; README "collision-aware execution").
+#: ``tracker_anchor``: the calibrated tracker's fit (:class:`models.poe.CalibratedTracker`): ``"floor"``, its
+#: variance at the goal the floor, so the product's fixed point stays within 1–2 mm of the target as the data
+#: grows (the 10 %-anchored fit of session 4 left the rollouts settling 2–5 cm short at 21–26 demonstrations;
+#: README "the goal variance").
 DEFAULTS = {"n_components": 20, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
             "solver_options": {"tol": 1e-6, "max_iter": 100},
-            "strategy": "random", "monitor_starts": 40, "n_candidates": 40, "tracker_anchor": 0.1}
+            "strategy": "random", "monitor_starts": 40, "n_candidates": 40, "tracker_anchor": "floor"}
 
 
 def panda_problem(task, policy, beta: float = 1.0, limit_sigma: float = 0.05, upright_sigma: float | None = None,
