@@ -18,6 +18,9 @@ from .model import HAND_FRAME
 
 __all__ = ["DEFAULTS", "panda_problem"]
 
+#: ``n_components``: the BGMM's truncation, generous under its Dirichlet-process prior: 40 (20 under-fits
+#: once the data grows: held-out success at 26 demonstrations 0.78 / 0.82 with 20, 0.84 / 0.94 with 40,
+#: BGMM seeds 0 / 1; at 11 and 16 demonstrations 40 is within noise of 20, README "capacity").
 #: BGMM components, q components, draws per q component, q-fit iteration cap,
 #: extra uniform IPOPT starts, and options of the multi-start IPOPT
 #: (:class:`~planner.multistart.MultiStartSolver`); turned into
@@ -32,7 +35,7 @@ __all__ = ["DEFAULTS", "panda_problem"]
 #: variance at the goal the floor, so the product's fixed point stays within 1–2 mm of the target as the data
 #: grows (the 10 %-anchored fit of session 4 left the rollouts settling 2–5 cm short at 21–26 demonstrations;
 #: README "the goal variance").
-DEFAULTS = {"n_components": 20, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
+DEFAULTS = {"n_components": 40, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
             "solver_options": {"tol": 1e-6, "max_iter": 100},
             "strategy": "random", "monitor_starts": 40, "n_candidates": 40, "tracker_anchor": "floor"}
 
