@@ -33,6 +33,12 @@ same spot on the demonstrated trunk). The epistemic entropy itself is not used:
 it ranks far-away starts first, whose long demonstrations re-partition the
 mixture before they repair anything (README, the maze's early rounds).
 
+The pool is larger than the other rollout strategies' (500 region-prior candidates by default,
+against 200): a start whose predicted path is long and rare (the maze's far lane) is only among
+the candidates, and only counted as a place failing paths pass, if the pool covers it (maze, 10
+paired seeds: 0.84 ± 0.02 held-out success at 17 demonstrations against 0.79 ± 0.02 with 200,
+a paired +0.05 ± 0.02). A kind's own count (the Panda's ``n_candidates``) replaces it.
+
 Ties keep the candidates' draw order; predicted successes rank after every
 failure (score 0). A batch of :math:`k` is spread out like
 :class:`~planner.strategies.RolloutUncertaintyStrategy`'s (``radius``). When
@@ -63,12 +69,13 @@ class VisitsStrategy(SpreadRolloutStrategy):
         reach: how near a path must come to a candidate's state to count, in units of the
             extent ``s`` (module docstring).
         novelty: multiply the count by the distance to the nearest demonstrated state.
-        n_candidates, fallbacks, radius: as :class:`~planner.strategies._select.SpreadRolloutStrategy`.
+        n_candidates: region-prior candidates rolled out per round (500: the module docstring).
+        fallbacks, radius: as :class:`~planner.strategies._select.SpreadRolloutStrategy`.
     """
 
     name = "visits"
 
-    def __init__(self, n_candidates: int = 200, fallbacks: int = 4, radius: float = 0.125, reach: float = 0.05,
+    def __init__(self, n_candidates: int = 500, fallbacks: int = 4, radius: float = 0.125, reach: float = 0.05,
                  novelty: bool = True):
         super().__init__(n_candidates, fallbacks, radius)
         self.reach = check_float("reach", reach, nonneg=True)
