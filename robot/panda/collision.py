@@ -220,11 +220,13 @@ class CollisionWorld:
             raise InvalidInputError(f"CollisionWorld: q must be {self.panda.nq} finite numbers, got {q.tolist()}")
         return q
 
-    def _place(self) -> None:
-        """Move the FCL bodies to the joint placements stored in ``self._data``."""
-        for body, obj in zip(self.bodies, self._body_objects):
+    def _place(self, which=None) -> None:
+        """Move the FCL bodies (``which``: their indices, default all) to the joint placements stored in
+        ``self._data``."""
+        for i in range(len(self.bodies)) if which is None else which:
+            body = self.bodies[i]
             M = self._data.oMi[body.joint] * body.placement
-            obj.setTransform(fcl.Transform(np.asarray(M.rotation), np.asarray(M.translation)))
+            self._body_objects[i].setTransform(fcl.Transform(np.asarray(M.rotation), np.asarray(M.translation)))
 
     def _distance(self, a: int, b: int, obstacle: bool) -> tuple[float, np.ndarray, np.ndarray]:
         other = self._obstacle_objects[b] if obstacle else self._body_objects[b]
@@ -284,7 +286,9 @@ class CollisionWorld:
     def _distances_and_jacobian(self, q: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         model, data = self.panda.model, self._data
         pin.computeJointJacobians(model, data, q)  # also runs forward kinematics
-        self._place()
+        # only the bodies these pairs touch (a pair's second member is a body unless it is an obstacle)
+        self._place(sorted({i for k in pairs for i in ((self._pairs[k][0],) if self._pairs[k][2]
+                                                       else self._pairs[k][:2])}))
         found = [self._distance(*self._pairs[k]) for k in pairs]
         d = np.array([f[0] for f in found]).reshape(-1)
         pa, pb = np.array([f[1] for f in found]).reshape(-1, 3), np.array([f[2] for f in found]).reshape(-1, 3)

@@ -35,6 +35,10 @@ __all__ = ["DEFAULTS", "panda_problem"]
 #: variance at the goal the floor, so the product's fixed point stays within 1–2 mm of the target as the data
 #: grows (the 10 %-anchored fit of session 4 left the rollouts settling 2–5 cm short at 21–26 demonstrations;
 #: README "the goal variance").
+#: The joint-space policy's truncation: 20. The capacity study above is of the task space; in joint
+#: space 40 components put the planning model's verdict agreement with MuJoCo at 88 % of the 100 pinned
+#: starts (20: 92 %; most of the difference a collision predicted where MuJoCo's arm tilts first).
+JOINT_COMPONENTS = 20
 DEFAULTS = {"n_components": 40, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
             "solver_options": {"tol": 1e-6, "max_iter": 100},
             "strategy": "random", "monitor_starts": 40, "n_candidates": 40, "tracker_anchor": "floor"}

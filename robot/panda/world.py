@@ -24,7 +24,7 @@ from .kinematics import symbolic_fk
 from .model import HAND_FRAME, load_panda
 from .clearance_barrier import ClearanceBarrier
 from .planning_model import ArmPlanningModel
-from .problem import DEFAULTS, panda_problem
+from .problem import DEFAULTS, JOINT_COMPONENTS, panda_problem
 from .rollout import rollout, scene_for, success_rate, world_for
 from .starts import RegionStartSampler, UprightStartSolver
 from .task_space import CupFeatures, TaskSpacePolicy, to_task_space
@@ -78,7 +78,8 @@ class PandaWorld:
             settings), in the MuJoCo rollouts and the planning model alike.
 
     Attributes:
-        defaults: the kind's BGMM and planner settings (:data:`robot.panda.problem.DEFAULTS`).
+        defaults: the kind's BGMM and planner settings (:data:`robot.panda.problem.DEFAULTS`; a joint-space
+            policy keeps :data:`~robot.panda.problem.JOINT_COMPONENTS`).
         barrier: the :class:`~robot.panda.clearance_barrier.ClearanceBarrier` of :meth:`executable`, or ``None``.
     """
 
@@ -93,6 +94,8 @@ class PandaWorld:
         self._fk_batch = self._fk.map(_BATCH)
         self.features = CupFeatures(self.panda, task.cup.placement)
         self.policy_space = task.policy_space
+        if self.policy_space == "joint":
+            self.defaults = {**DEFAULTS, "n_components": JOINT_COMPONENTS}
         self._kinematic_model: ArmPlanningModel | None = None
         self.barrier = ClearanceBarrier.for_task(task, self.collision) if barrier else None
         self.sampler = (RegionStartSampler(task, self.feasibility_margin, self.features)

@@ -184,3 +184,20 @@ def test_callback_constraint_solves_an_ik(panda, world, task):
                      constraint=lambda q: cb(q), constraint_lower=margin)
     assert r.success, r
     assert world.is_collision_free(r.q, margin - 1e-6)
+
+
+def test_pair_subsets_equal_the_full_rows(world, panda):
+    """``pair_distances_and_jacobian`` places only the bodies of the asked pairs: its distances equal the full
+    result's exactly, whatever subset (obstacle, link-link and cup pairs) and call order, and its Jacobian
+    rows to the last bit of the batched product's rounding."""
+    rng = np.random.default_rng(3)
+    for q in _separated_configurations(world, panda, 4, 0.01, seed=9):
+        world.distances_and_jacobian(q + 0.05)  # leave every body placed elsewhere
+        world._cache_q = None
+        d, J = world.distances_and_jacobian(q)
+        for _ in range(5):
+            pairs = rng.choice(world.n_pairs, size=rng.integers(1, 6), replace=False)
+            world.pair_distances_and_jacobian(q + 0.1, pairs[::-1])  # other bodies moved in between
+            ds, Js = world.pair_distances_and_jacobian(q, pairs)
+            np.testing.assert_array_equal(ds, d[pairs])
+            np.testing.assert_allclose(Js, J[pairs], rtol=1e-12, atol=1e-15)
