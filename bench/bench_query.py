@@ -358,6 +358,9 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-matched", type=int, default=None,
                     help="points per axis of the time-matched 2D grid (default: from the first repeat's timing)")
     ap.add_argument("--fcl-configs", type=int, default=200, help="configurations for the FCL timing")
+    ap.add_argument("--strategies", default="",
+                    help="also time these strategies' queries (comma-separated, e.g. visits,random) on the initial "
+                         "model against the loop's warm paper plan (q fit + multi-start), medians of --repeats")
     args = ap.parse_args(argv)
     repeats = args.repeats or (3 if args.task == "reach2d" else 1)
 
@@ -368,7 +371,38 @@ def main(argv=None) -> int:
     demo_seconds = time.perf_counter() - t0
     runs = [one_repeat(task, world, demos, args) for _ in range(repeats)]
     report(task, args, runs, demo_seconds, len(demos))
+    if args.strategies:
+        strategy_table(world, [n.strip() for n in args.strategies.split(",") if n.strip()], max(repeats, 3))
     return 0
+
+
+def strategy_table(world, names: list[str], repeats: int) -> None:
+    """Median seconds of each strategy's ``query`` (k = 1) on the loop's initial model, against the warm
+    paper plan of the same learner (the plan of the first round is the cold one and is left out)."""
+    import numpy as np
+
+    from planner.loop import ActiveLearner, kind_strategy_options
+    from planner.strategies import make_strategy
+
+    learner = ActiveLearner(world, strategy="paper", seed=0, monitor_q=False, planner_options={"n_jobs": 1})
+    learner.plan()  # cold: builds and warms the q fit
+    plan = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        learner.plan()
+        plan.append(time.perf_counter() - t)
+    base = float(np.median(plan))
+    print(f"\n| strategy query (initial model, k = 1) | median s | range | × warm paper plan ({base:.3f} s) |")
+    print("|---|---|---|---|")
+    for name in names:
+        strategy, times = make_strategy(name, **kind_strategy_options(world, name)), []
+        for _ in range(repeats):
+            context = learner.context(learner.results[-1])
+            t = time.perf_counter()
+            strategy.query(context, k=1)
+            times.append(time.perf_counter() - t)
+        med = float(np.median(times))
+        print(f"| {name} | {med:.3f} | {min(times):.3f}–{max(times):.3f} | {med / base:.2f} |")
 
 
 if __name__ == "__main__":

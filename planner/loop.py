@@ -79,6 +79,17 @@ def default_strategy(world) -> str:
     return DEFAULT_STRATEGY if has_model or not STRATEGIES[DEFAULT_STRATEGY].needs_model else DEFAULT_WITHOUT_MODEL
 
 
+def kind_strategy_options(world, strategy, options: dict | None = None) -> dict:
+    """``options`` with the world kind's candidate count (``world.defaults["n_candidates"]``) added where the
+    strategy, given by name, takes ``n_candidates`` and the options do not set it."""
+    options = dict(options or {})
+    count = (getattr(world, "defaults", None) or {}).get("n_candidates")
+    if (count is not None and isinstance(strategy, str) and "n_candidates" not in options
+            and strategy in STRATEGIES and "n_candidates" in inspect.signature(STRATEGIES[strategy]).parameters):
+        options["n_candidates"] = count  # the kind's count unless given
+    return options
+
+
 def auto_stabilizer(model, policy, calibrated, fixed, starts) -> tuple[str, dict[str, float]]:
     """``--stabilizer auto``'s choice: ``("calibrated" | "fixed", rates)``, the tracker whose product of
     experts with ``policy`` the planning ``model`` predicts to succeed from more of ``starts``
@@ -198,11 +209,7 @@ class ActiveLearner:
             strategy = default_strategy(world)
         if isinstance(strategy, str):
             strategy = STRATEGY_ALIASES.get(strategy, strategy)
-        strategy_options = dict(strategy_options or {})
-        kind_candidates = (getattr(world, "defaults", None) or {}).get("n_candidates")
-        if (kind_candidates is not None and isinstance(strategy, str) and "n_candidates" not in strategy_options
-                and strategy in STRATEGIES and "n_candidates" in inspect.signature(STRATEGIES[strategy]).parameters):
-            strategy_options["n_candidates"] = kind_candidates  # the kind's count unless given
+        strategy_options = kind_strategy_options(world, strategy, strategy_options)
         self.strategy = make_strategy(strategy, **strategy_options)
         if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
             raise InvalidInputError(f"batch (demonstrations per round) must be an integer >= 1, got {batch!r}")
