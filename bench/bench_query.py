@@ -28,6 +28,8 @@ of the ratios. The stage table's total adds the policy fit.
 
 Run: ``python bench/bench_query.py --task reach2d|panda [--repeats R]``
 (times are medians over the repeats; the machine is shared, compare ratios).
+``--strategies visits,random`` adds each strategy's own query time on the loop's initial model,
+as a ratio to the same learner's warm paper plan.
 """
 
 from __future__ import annotations
@@ -379,8 +381,6 @@ def main(argv=None) -> int:
 def strategy_table(world, names: list[str], repeats: int) -> None:
     """Median seconds of each strategy's ``query`` (k = 1) on the loop's initial model, against the warm
     paper plan of the same learner (the plan of the first round is the cold one and is left out)."""
-    import numpy as np
-
     from planner.loop import ActiveLearner, kind_strategy_options
     from planner.strategies import make_strategy
 

@@ -113,13 +113,14 @@ class CalibratedTracker:
             raise InvalidInputError(f"tracker must be a LinearTracker, got {type(tracker).__name__}")
         if not (np.isfinite(floor) and floor > 0):
             raise InvalidInputError(f"floor must be finite and > 0, got {floor!r}")
-        if not (anchor is None or anchor == "floor" or (isinstance(anchor, (int, float, np.floating))
-                                                         and not isinstance(anchor, bool)
-                                                         and np.isfinite(anchor) and 0 < anchor < 1)):
+        named = anchor is None or (isinstance(anchor, str) and anchor == "floor")
+        fraction = (isinstance(anchor, (int, float, np.floating)) and not isinstance(anchor, bool)
+                    and np.isfinite(anchor) and 0 < anchor < 1)
+        if not (named or fraction):
             raise InvalidInputError(f"anchor must be None, 'floor' or a fraction in (0, 1), got {anchor!r}")
         self.tracker = tracker
         self.floor = float(floor)
-        self.anchor = anchor if anchor is None or anchor == "floor" else float(anchor)
+        self.anchor = anchor if named else float(anchor)
         self.goal = tracker.goal
         self.dt = tracker.dt
 

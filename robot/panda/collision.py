@@ -154,6 +154,8 @@ class CollisionWorld:
             if b.joint < hand_joint:
                 pairs.append((cup, index[b.name], False))
         self._pairs = pairs
+        #: the bodies each pair moves (a pair's second member is a body unless it is an obstacle)
+        self._pair_bodies = [(a,) if obst else (a, b) for a, b, obst in pairs]
         #: parent joints of both sides of every pair (0 for an obstacle: it does not move)
         self._pair_joints = (
             np.array([self.bodies[a].joint for a, _, _ in pairs], dtype=int),
@@ -286,9 +288,7 @@ class CollisionWorld:
     def _distances_and_jacobian(self, q: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         model, data = self.panda.model, self._data
         pin.computeJointJacobians(model, data, q)  # also runs forward kinematics
-        # only the bodies these pairs touch (a pair's second member is a body unless it is an obstacle)
-        self._place(sorted({i for k in pairs for i in ((self._pairs[k][0],) if self._pairs[k][2]
-                                                       else self._pairs[k][:2])}))
+        self._place({i for k in pairs for i in self._pair_bodies[k]})  # only the bodies these pairs touch
         found = [self._distance(*self._pairs[k]) for k in pairs]
         d = np.array([f[0] for f in found]).reshape(-1)
         pa, pb = np.array([f[1] for f in found]).reshape(-1, 3), np.array([f[2] for f in found]).reshape(-1, 3)
