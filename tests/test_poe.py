@@ -206,6 +206,28 @@ class TestCalibratedTracker:
         assert floor.slope_ == pytest.approx(np.sum((r - 1e-3) * d2) / np.sum(d2 ** 2))
         assert_allclose(floor.covariance_at(S)[:, 0, 0], floor.slope_ * d2 + 1e-3, rtol=1e-12)
 
+    def test_floor_anchored_product_settles_at_the_goal_by_simulation(self):
+        """The docstring's claim, by integrating the product's flow: a teacher whose actions are biased by
+        +0.05 at the goal x = 0 (the BGMM learns the bias); with the 10 %-anchored goal variance the
+        product settles 0.03 off the goal (measured 0.033), with the floor within 0.005 (measured 0.0018)."""
+        from models import CalibratedTracker
+
+        rng = np.random.default_rng(0)
+        S = rng.uniform(0.0, 1.0, (400, 1))
+        A = -S + 0.05 + 0.05 * rng.standard_normal((400, 1))
+        base = LinearTracker([0.0], 0.05)
+        bgmm = BGMMPolicy(3, random_state=0).fit(S, A)
+        assert bgmm.predict(np.zeros((1, 1)))[0, 0] == pytest.approx(0.05, abs=0.01)  # the bias is learned
+        settled = {}
+        for anchor in (0.1, "floor"):
+            poe = ProductOfExperts(bgmm, CalibratedTracker(base, anchor=anchor).fit(S, A))
+            x = np.array([[0.5]])
+            for _ in range(2000):
+                x = x + 0.05 * poe.predict(x)
+            assert abs(poe.predict(x)[0, 0]) < 1e-8  # a fixed point
+            settled[anchor] = abs(x[0, 0])
+        assert settled["floor"] < 0.005 and settled[0.1] > 0.02
+
     def test_floor_and_errors(self):
         from models import CalibratedTracker
         from models.errors import InvalidInputError, NotFittedError
