@@ -42,6 +42,7 @@ __all__ = [
     "ArmSimulation",
     "Policy",
     "rollout",
+    "rollouts",
     "scene_for",
     "start_violation",
     "success_rate",
@@ -188,10 +189,18 @@ class ArmSimulation:
         return list(dict.fromkeys(seen))
 
 
-def rollout(
+def rollout(task: PandaTask, policy: Policy, start: np.ndarray, **kwargs) -> Rollout:
+    """Run ``policy`` as the joint-velocity command of the arm from ``start``: :func:`rollouts` of one start.
+
+    Keyword arguments as :func:`rollouts`.
+    """
+    return rollouts(task, policy, np.asarray(start, dtype=float)[None], **kwargs)[0]
+
+
+def rollouts(
     task: PandaTask,
     policy: Policy,
-    start: np.ndarray,
+    starts: np.ndarray,
     *,
     mode: str = "mean",
     rng: np.random.Generator | None = None,
@@ -199,13 +208,17 @@ def rollout(
     scene: mujoco.MjModel | None = None,
     max_speed: np.ndarray | float | None = None,
     world: CollisionWorld | None = None,
-) -> Rollout:
-    """Run ``policy`` as the joint-velocity command of the arm from ``start``.
+) -> list[Rollout]:
+    """Run ``policy`` as the joint-velocity command of the arm from each row of ``starts``.
 
-    Every period ``dt`` the command is ``policy.predict(q[None])[0]``
-    (``mode="mean"``) or ``policy.sample(q[None], rng)[0]``, clipped to
-    ``|u_j| ≤ max_speed_j``; the servo target is ``clip(q + dt·u, limits)``.
-    The rollout stops at the first of:
+    One MuJoCo simulation per start, stepped together: every period ``dt`` the
+    commands of the running rollouts are one call ``policy.predict(Q)``
+    (``mode="mean"``) or ``policy.sample(Q, rng)`` on their configurations
+    ``Q``, each row clipped to ``|u_j| ≤ max_speed_j``; the servo target is
+    ``clip(q + dt·u, limits)``. The simulations do not interact, so a rollout
+    is the same whether it runs alone or in a batch (up to the policy's own
+    batch rounding; with ``mode="sample"`` the draws of one step share ``rng``).
+    A rollout stops at the first of:
 
     - the cup is within ``tolerances.position`` of the target, upright (success);
     - MuJoCo reports a contact (``"collision"``);
@@ -216,7 +229,7 @@ def rollout(
     Args:
         task: the task.
         policy: see :class:`Policy`.
-        start: ``(7,)`` start, within the joint limits, upright and touching nothing.
+        starts: ``(N, 7)`` starts, within the joint limits, upright and touching nothing.
         mode: ``"mean"`` or ``"sample"``.
         rng: generator for ``mode="sample"`` (default: a fresh unseeded one).
         max_time: time limit in seconds (default ``task.max_time``).
@@ -225,13 +238,13 @@ def rollout(
         world: the task's collision world for the start check (default :func:`world_for`).
 
     Returns:
-        A :class:`Rollout` with ``states`` ``(T+1, 7)`` (first row the start)
+        One :class:`Rollout` per start, with ``states`` ``(T+1, 7)`` (first row the start)
         and ``actions`` ``(T, 7)`` (the clipped commands actually applied);
         ``info`` holds the final cup error, the largest tilt and the contacts.
 
     Raises:
-        InvalidInputError: bad ``mode``, ``start``, ``max_time`` or action shape.
-        InfeasibleError: the start is outside the limits, tilted or in collision.
+        InvalidInputError: bad ``mode``, ``starts``, ``max_time`` or action shape.
+        InfeasibleError: a start is outside the limits, tilted or in collision.
     """
     if mode not in MODES:
         raise InvalidInputError(f"mode must be one of {MODES}, got {mode!r}")
@@ -240,77 +253,87 @@ def rollout(
     max_time = task.max_time if max_time is None else float(max_time)
     if not (math.isfinite(max_time) and max_time > 0):
         raise InvalidInputError(f"max_time must be finite and > 0, got {max_time!r}")
-    q = _as_configuration(start, "rollout start")
+    starts = np.asarray(starts, dtype=float)
+    if starts.ndim != 2 or len(starts) == 0:
+        raise InvalidInputError(f"starts must be a non-empty (N, 7) array, got shape {starts.shape}")
     panda: PandaModel = load_panda()
     world = world_for(task) if world is None else world
-    reason = start_violation(task, q, world)
-    if reason is not None:
-        raise InfeasibleError(f"rollout start {np.round(q, 4).tolist()} is infeasible: {reason}")
+    for start in starts:
+        q = _as_configuration(start, "rollout start")
+        reason = start_violation(task, q, world)
+        if reason is not None:
+            raise InfeasibleError(f"rollout start {np.round(q, 4).tolist()} is infeasible: {reason}")
     limit = np.broadcast_to(
         np.asarray(panda.velocity_limit if max_speed is None else max_speed, dtype=float), (7,)
     )
-
-    sim = ArmSimulation(task, q, scene)
-    q = sim.q
+    sims = [ArmSimulation(task, q, scene) for q in starts]
     dt, tol_p, tol_tilt = task.dt, task.tolerances.position, task.tolerances.tilt
-    states, actions = [q], []
-    reason, collided, touched = "timeout", False, []
-    max_tilt = sim.cup_tilt()
-    n_steps = math.ceil(max_time / dt - 1e-9)
+    states = [[sim.q] for sim in sims]
+    actions: list[list[np.ndarray]] = [[] for _ in sims]
+    reasons = ["timeout"] * len(sims)
+    touched: list[list] = [[] for _ in sims]
+    max_tilt = [sim.cup_tilt() for sim in sims]
+    running = list(range(len(sims)))
     name = "predict" if mode == "mean" else "sample"
-    for _ in range(n_steps):
-        if sim.cup_error() <= tol_p:
-            reason = ""
+    for _ in range(math.ceil(max_time / dt - 1e-9)):
+        for i in running:
+            if sims[i].cup_error() <= tol_p:
+                reasons[i] = ""
+        running = [i for i in running if reasons[i] == "timeout"]
+        if not running:
             break
-        raw = policy.predict(q[None]) if mode == "mean" else policy.sample(q[None], rng)
-        u = np.asarray(raw, dtype=float)
-        if u.shape != (1, 7):
-            raise InvalidInputError(f"policy.{name} must return (1, 7) for one state, got {u.shape}")
-        u = u[0]
-        if not np.all(np.isfinite(u)):
-            reason = "invalid action"
-            break
-        u = np.minimum(np.maximum(u, -limit), limit)
-        touched = sim.step_to(q + dt * u)
-        q = sim.q
-        states.append(q)
-        actions.append(u)
-        th = sim.cup_tilt()
-        max_tilt = max(max_tilt, th)
-        if touched:
-            reason, collided = "collision", True
-            break
-        if th > tol_tilt:
-            reason = "tilted"
-            break
+        Q = np.array([states[i][-1] for i in running])
+        U = np.asarray(policy.predict(Q) if mode == "mean" else policy.sample(Q, rng), dtype=float)
+        if U.shape != Q.shape:
+            raise InvalidInputError(f"policy.{name} must return {Q.shape} for {len(Q)} states, got {U.shape}")
+        for i, q, u in zip(running, Q, U):
+            if not np.all(np.isfinite(u)):
+                reasons[i] = "invalid action"
+                continue
+            u = np.minimum(np.maximum(u, -limit), limit)
+            sim = sims[i]
+            touched[i] = sim.step_to(q + dt * u)
+            states[i].append(sim.q)
+            actions[i].append(u)
+            th = sim.cup_tilt()
+            max_tilt[i] = max(max_tilt[i], th)
+            if touched[i]:
+                reasons[i] = "collision"
+            elif th > tol_tilt:
+                reasons[i] = "tilted"
+        running = [i for i in running if reasons[i] == "timeout"]
     else:
-        if sim.cup_error() <= tol_p:
-            reason = ""
-    error = sim.cup_error()
-    return Rollout(
-        states=np.array(states),
-        actions=np.array(actions).reshape(-1, 7),
-        success=reason == "",
-        reached=bool(error <= tol_p and sim.cup_tilt() <= tol_tilt),
-        collided=collided,
-        reason=reason,
-        info={
-            "mode": mode,
-            "steps": len(actions),
-            "time": len(actions) * dt,
-            "final_cup_error": error,
-            "max_tilt": max_tilt,
-            "contacts": [list(c) for c in touched],
-        },
-    )
+        for i in running:
+            if sims[i].cup_error() <= tol_p:
+                reasons[i] = ""
+    out = []
+    for i, sim in enumerate(sims):
+        error = sim.cup_error()
+        out.append(Rollout(
+            states=np.array(states[i]),
+            actions=np.array(actions[i]).reshape(-1, 7),
+            success=reasons[i] == "",
+            reached=bool(error <= tol_p and sim.cup_tilt() <= tol_tilt),
+            collided=reasons[i] == "collision",
+            reason=reasons[i],
+            info={
+                "mode": mode,
+                "steps": len(actions[i]),
+                "time": len(actions[i]) * dt,
+                "final_cup_error": error,
+                "max_tilt": max_tilt[i],
+                "contacts": [list(c) for c in touched[i]],
+            },
+        ))
+    return out
 
 
 def success_rate(task: PandaTask, policy: Policy, starts: np.ndarray, **kwargs) -> float:
-    """Fraction of successful :func:`rollout` s from each row of ``starts`` ``(N, 7)``.
+    """Fraction of successful :func:`rollouts` from the rows of ``starts`` ``(N, 7)``, stepped together.
 
-    Keyword arguments are passed to :func:`rollout` (one ``rng`` is shared by all rollouts).
+    Keyword arguments are passed to :func:`rollouts` (one ``rng`` is shared by all rollouts).
     """
     starts = np.asarray(starts, dtype=float)
     if starts.ndim != 2 or starts.shape[1] != 7 or len(starts) == 0:
         raise InvalidInputError(f"starts must be a non-empty (N, 7) array, got {starts.shape}")
-    return float(np.mean([rollout(task, policy, s, **kwargs).success for s in starts]))
+    return float(np.mean([r.success for r in rollouts(task, policy, starts, **kwargs)]))

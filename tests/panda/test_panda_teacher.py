@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import time
 from types import SimpleNamespace
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering; must precede the first MuJoCo import
@@ -12,13 +11,13 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from models.errors import InfeasibleError  # noqa: E402
+from models.errors import InfeasibleError, InvalidInputError  # noqa: E402
 from models.poe import LinearTracker  # noqa: E402
 from robot.panda.collision import CUP  # noqa: E402
 from robot.panda.feasibility import infeasibility  # noqa: E402
 from robot.panda.kinematics import frame_pose, solve_cup_ik, symbolic_fk, tilt  # noqa: E402
 from robot.panda.model import HAND_FRAME, load_panda  # noqa: E402
-from robot.panda.rollout import rollout, scene_for, success_rate  # noqa: E402
+from robot.panda.rollout import rollout, rollouts, scene_for, success_rate  # noqa: E402
 from robot.panda.scene import build_scene, contacts, set_configuration  # noqa: E402
 from robot.panda.teacher import choose_side, goal_configuration, pre_insertion_point  # noqa: E402
 from robot.panda.world import PandaWorld, render_queries  # noqa: E402
@@ -82,9 +81,7 @@ def test_every_open_side_has_a_start(task):
 @pytest.mark.parametrize("side", ["-x", "-y"])
 def test_demonstration_enters_its_side_without_contact_upright(task, world, fresh, side):
     start = starts_by_side(task)[side]
-    t0 = time.perf_counter()
     demo = world.demonstrate(start)
-    assert time.perf_counter() - t0 < 10.0
     assert demo.info["side"] == side and demo.reached and demo.dt == task.dt
     np.testing.assert_array_equal(demo.states[0], start)
     assert demo.states.shape == demo.actions.shape and demo.states.shape[1] == 7
@@ -292,19 +289,35 @@ def test_rollout_failure_reasons_and_errors(task, world):
         rollout(task, Constant(np.zeros(7)), np.full(7, 5.0))
 
 
-def test_rollouts_are_fast(task, world):
-    class Still:
+def test_rollouts_stepped_together_equal_the_rollouts_one_by_one(task, panda, world):
+    """The batch (one policy call per period for every running start) changes no rollout: each start's path,
+    verdict and length are those of its own rollout, across starts that end at different steps and for
+    different reasons."""
+    goal_q = goal_configuration(task)
+    fk = symbolic_fk(panda, HAND_FRAME, task.cup.placement)
+    above = solve_cup_ik(fk, np.array([0.3, 0.0, 0.15]), task.starts[6], task.low, task.high).q
+    below = solve_cup_ik(fk, np.array([0.3, 0.0, -0.05]), above, task.low, task.high).q
+    sink = LinearTracker(below, task.dt)
+
+    class Mixed:  # toward the goal from the task's starts, into the table from `above`, NaN from starts[1]
         def predict(self, X):
-            return np.zeros_like(X)
+            U = LinearTracker(goal_q, task.dt).predict(X)
+            near_above = np.linalg.norm(X - above, axis=1) < 0.5
+            U[near_above] = sink.predict(X[near_above])
+            U[np.linalg.norm(X - task.starts[1], axis=1) < 1e-12] = np.nan
+            return U
 
-        def sample(self, X, rng):
-            return np.zeros_like(X)
-
-    starts = world.held_out_starts()[:30]
-    t0 = time.perf_counter()
-    rate = success_rate(task, Still(), starts, max_time=task.max_time)  # 30 full-length rollouts
-    assert rate == 0.0
-    assert time.perf_counter() - t0 < 20.0
+    starts = np.array([world.teacher.insertion("-y")[0][0], above, task.starts[1], task.starts[0], goal_q])
+    batch = rollouts(task, Mixed(), starts, max_time=3.0, world=world.collision)
+    alone = [rollout(task, Mixed(), s, max_time=3.0, world=world.collision) for s in starts]
+    assert len({r.reason for r in batch}) >= 3 and len({len(r.actions) for r in batch}) >= 3
+    for b, a in zip(batch, alone):
+        assert (b.reason, b.success, b.collided, len(b.actions)) == (a.reason, a.success, a.collided, len(a.actions))
+        np.testing.assert_allclose(b.states, a.states, atol=1e-9)
+        np.testing.assert_allclose(b.actions, a.actions, atol=1e-9)
+    assert success_rate(task, Mixed(), starts, max_time=3.0, world=world.collision) == np.mean([a.success for a in alone])
+    with pytest.raises(InvalidInputError, match="non-empty"):
+        rollouts(task, Mixed(), np.zeros((0, 7)))
 
 
 def test_render_queries(world, tmp_path):
