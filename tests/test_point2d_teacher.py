@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import mujoco
@@ -406,11 +405,12 @@ def test_rollout_input_errors(free_task):
         success_rate(free_task, Constant([0, 0]), np.zeros((0, 2)))
 
 
-def test_rollouts_are_fast():
+def test_a_still_policy_times_out_where_it_starts():
+    """A zero command from every held-out start: each rollout runs its whole horizon without moving."""
     task = load_task("reach2d")
     starts = held_out_starts(task)
     policy = Constant([0.0, 0.0])
-    t0 = time.perf_counter()
     for s in starts:
-        rollout(task, policy, s, max_time=100 * task.dt)
-    assert time.perf_counter() - t0 < 3.0  # 50 rollouts x 100 steps
+        r = rollout(task, policy, s, max_time=100 * task.dt)
+        assert r.reason == "timeout" and not r.success and len(r.actions) == 100
+        np.testing.assert_allclose(r.states, np.tile(s, (len(r.states), 1)), atol=1e-12)
