@@ -80,11 +80,13 @@ def _geometry_vertices(geom: object) -> np.ndarray:
     raise InvalidInputError(f"unsupported collision geometry {type(geom).__name__}")
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise ``a × b`` of ``(N, 3)`` arrays (``np.cross`` without its axis handling: 0.8 of 4.9 ms per
-    :meth:`CollisionWorld.distances_and_jacobian` call, measured)."""
-    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+def _cross_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Row-wise ``a × b`` of ``(N, 3)`` arrays written into ``out`` (``np.cross`` without its axis
+    handling and allocations: 0.8 of 4.9 ms per :meth:`CollisionWorld.distances_and_jacobian` call, measured)."""
+    np.subtract(a[:, 1] * b[:, 2], a[:, 2] * b[:, 1], out=out[:, 0])
+    np.subtract(a[:, 2] * b[:, 0], a[:, 0] * b[:, 2], out=out[:, 1])
+    np.subtract(a[:, 0] * b[:, 1], a[:, 1] * b[:, 0], out=out[:, 2])
+    return out
 
 
 def _convex_hull(points: np.ndarray) -> fcl.Convex:
@@ -289,23 +291,33 @@ class CollisionWorld:
         model, data = self.panda.model, self._data
         pin.computeJointJacobians(model, data, q)  # also runs forward kinematics
         self._place({i for k in pairs for i in self._pair_bodies[k]})  # only the bodies these pairs touch
-        found = [self._distance(*self._pairs[k]) for k in pairs]
-        d = np.array([f[0] for f in found]).reshape(-1)
-        pa, pb = np.array([f[1] for f in found]).reshape(-1, 3), np.array([f[2] for f in found]).reshape(-1, 3)
+        m = len(pairs)
+        d, pa, pb = np.empty(m), np.empty((m, 3)), np.empty((m, 3))
+        for r, k in enumerate(pairs):
+            d[r], pa[r], pb[r] = self._distance(*self._pairs[k])
         diff = pa - pb
-        norm = np.linalg.norm(diff, axis=1)
+        norm = np.sqrt(np.add.reduce(diff * diff, axis=1))  # np.linalg.norm(diff, axis=1), without its dispatch
         defined = norm >= 1e-12
-        n = np.where(defined[:, None], diff / np.where(defined, norm, 1.0)[:, None], 0.0)
+        if defined.all():
+            n = diff / norm[:, None]
+        else:
+            n = np.where(defined[:, None], diff / np.where(defined, norm, 1.0)[:, None], 0.0)
         n[d < 0] *= -1.0
         # nᵀ J_p(p) = nᵀ J_v + nᵀ (J_ω × (p − o_j)) = [n, (p − o_j) × n]ᵀ J_j with J_j the
         # world-aligned Jacobian of joint j. In pinocchio's WORLD convention (linear part
         # at the world origin, data.J after computeJointJacobians) the same row is
         # [n, p × n]ᵀ data.J restricted to the columns of j's support (zero for the world, j = 0).
+        # The small arrays are filled in place: at 1–4 pairs numpy's per-call overhead (hstack,
+        # column_stack) was most of the call (230 µs for one pair, of which FCL and pinocchio 25 µs).
+        J = data.J
         ja, jb = self._pair_joints[0][pairs], self._pair_joints[1][pairs]
-        rows_a = np.hstack([n, _cross(pa, n)]) @ data.J
-        rows_b = np.hstack([n, _cross(pb, n)]) @ data.J
-        J = rows_a * self._support_mask[ja] - rows_b * self._support_mask[jb]
-        return d, J
+        rows = np.empty((m, 6))
+        rows[:, :3] = n
+        _cross_into(pa, n, rows[:, 3:])
+        rows_a = rows @ J
+        _cross_into(pb, n, rows[:, 3:])
+        rows_b = rows @ J
+        return d, rows_a * self._support_mask[ja] - rows_b * self._support_mask[jb]
 
     def min_distance(self, q: np.ndarray) -> float:
         """Smallest signed distance over all pairs (m)."""
