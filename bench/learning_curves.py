@@ -320,6 +320,8 @@ def main(argv=None) -> int:
     p.add_argument("--strategies", default=",".join(STRATEGIES),
                    help="comma-separated; a strategy's options after '@', separated by ';' (coverage@radius=0.2)")
     p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--first-seed", type=int, default=0,
+                   help="run seeds first-seed .. first-seed + seeds - 1 (split one benchmark over processes or machines)")
     p.add_argument("--rounds", type=int, default=15)
     p.add_argument("--held-out", type=int, default=100)
     p.add_argument("--batch", type=int, default=1)
@@ -359,14 +361,15 @@ def main(argv=None) -> int:
     for s in strategies:
         if parse_spec(s)[0] not in KNOWN and s != "oracle":
             p.error(f"unknown strategy {s!r}; known: {', '.join(sorted(KNOWN))}, oracle")
-    if args.seeds < 1 or args.rounds < 0 or args.held_out < 2 or args.jobs < 1:
-        p.error("--seeds, --jobs >= 1, --rounds >= 0, --held-out >= 2")
+    if args.seeds < 1 or args.first_seed < 0 or args.rounds < 0 or args.held_out < 2 or args.jobs < 1:
+        p.error("--seeds, --jobs >= 1, --first-seed, --rounds >= 0, --held-out >= 2")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     log = args.out.with_suffix(".jsonl")
     jobs = [dict(layout=l, strategy=s, seed=sd, rounds=args.rounds, held_out=args.held_out, batch=args.batch,
                  evaluator=args.evaluator, stabilizer=args.stabilizer, oracle_candidates=args.oracle_candidates,
                  monitor_q=args.monitor_q, n_components=args.n_components, log=str(log))
-            for l in args.layouts.split(",") for sd in range(args.seeds) for s in strategies]
+            for l in args.layouts.split(",") for sd in range(args.first_seed, args.first_seed + args.seeds)
+            for s in strategies]
     rows: list[dict] = []
     if args.resume and log.is_file():
         done = completed_runs(log, args.rounds)
