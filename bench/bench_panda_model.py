@@ -10,7 +10,9 @@ Timed, per policy space:
   starts (how the loop's monitor and the strategies' candidates are drawn), split into the
   executed policy's ``predict`` (BGMM x tracker, and the IK layer in task space), the batched
   FK of the bodies and the contact check (broad phase + FCL);
-* :func:`robot.panda.rollout.rollout` (MuJoCo) from the first ``--mujoco`` of them, one by one.
+* :func:`robot.panda.rollout.rollout` (MuJoCo) from the first ``--mujoco`` of them, one by one
+  (``MuJoCo``), and the same rollouts stepped together by :func:`robot.panda.rollout.rollouts`
+  (``MuJoCo*``, one policy call per period for all of them: what the held-out evaluation runs).
 
 Printed: a table of seconds per start, milliseconds per start-step (a period of one rollout),
 starts per second, and the verdict agreement on the MuJoCo starts. Drawing the starts is timed
@@ -35,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from models import BGMMPolicy, CalibratedTracker, ProductOfExperts  # noqa: E402
+from robot.panda.rollout import rollouts  # noqa: E402
 from robot.panda.world import PandaWorld  # noqa: E402
 from robot.tasks import load_task  # noqa: E402
 from robot.tasks.loader import task_from_dict  # noqa: E402
@@ -102,9 +105,15 @@ def bench_model(world: PandaWorld, policy, starts: np.ndarray) -> dict:
 
 
 def bench_mujoco(world: PandaWorld, policy, starts: np.ndarray) -> dict:
-    with Clock() as total:
-        rollouts = [world.rollout(policy, s) for s in starts]
-    return {"total": total, "steps": sum(r.info["steps"] for r in rollouts), "rollouts": rollouts}
+    """MuJoCo rollouts of ``starts`` one by one (the baseline) and stepped together
+    (:func:`robot.panda.rollout.rollouts`, what the held-out evaluation runs)."""
+    with Clock() as one:
+        single = [world.rollout(policy, s) for s in starts]
+    with Clock() as together:
+        batch = rollouts(world.task, world.executable(policy), starts, world=world.collision)
+    same = np.mean([a.reason == b.reason for a, b in zip(single, batch)])
+    return {"total": one, "batch": together, "steps": sum(r.info["steps"] for r in single), "rollouts": single,
+            "same": same}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -135,6 +144,10 @@ def main(argv: list[str] | None = None) -> int:
         agree_success = np.mean([(p == "") == (q == "") for p, q in zip(pred, real)])
         rows.append((space, "model", args.starts, m["steps"], m["total"], m["parts"]))
         rows.append((space, "MuJoCo", args.mujoco, r["steps"], r["total"], None))
+        rows.append((space, "MuJoCo*", args.mujoco, r["steps"], r["batch"], None))
+        rows.append((space, f"MuJoCo* = the same rollouts stepped together (one policy call per period): "
+                            f"{r['total'].cpu / r['batch'].cpu:.1f}x less CPU, the same verdict on {r['same']:.0%}",
+                     None, None, None, None))
         rows.append((space, f"agreement on the {args.mujoco} MuJoCo starts: verdict {agree:.0%}, "
                             f"success vs failure {agree_success:.0%}", None, None, None, None))
     print()
