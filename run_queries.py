@@ -61,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--strategy", default=None,
                    help="query strategy, or several separated by commas: paper, random, coverage, rollout_uncertainty, frontier, staged, "
                         "visits; "
-                        "'both' = the default and random (default: the task kind's own (random on the Panda), else "
+                        "'both' = the default and random (default: the task kind's own where it sets one, else "
                         "visits where the task has a planning model, else random; 'both' is then random and paper "
                         "where random is the default)")
     p.add_argument("--batch", type=int, default=1, help="demonstrations per round (default 1)")

@@ -229,12 +229,12 @@ def test_boxes_overlap_against_a_linear_program():
 @pytest.mark.parametrize("name", ["rollout_uncertainty", "visits"])
 def test_rollout_strategies_run_on_the_panda_with_its_planning_model(worlds, demonstrations, name):
     """The loop uses the kinematic model on the Panda: the monitor, ``auto``'s choice and the rollout
-    strategies; every query is an admissible start; the kind's default stays ``random`` (measured)."""
+    strategies; every query is an admissible start; the kind's default is ``visits`` (measured)."""
     from planner.loop import ActiveLearner, default_strategy
     from planner.strategies import make_strategy
 
     world = worlds["task"]
-    assert default_strategy(world) == "random"
+    assert default_strategy(world) == "visits"
     learner = ActiveLearner(world, strategy=name, seed=0, monitor_q=False, monitor_starts=8,
                             demonstrations=list(demonstrations), evaluate=lambda policy: 0.0)
     assert learner.strategy.n_candidates == world.defaults["n_candidates"]
