@@ -1,8 +1,9 @@
 """``bench/mutants.toml`` stays applicable: every mutant's snippet occurs exactly once in the file it mutates.
 
 ``bench/mutation_check.py`` refuses to run otherwise; this keeps a code change from silently
-retiring a mutant (four had gone stale before this test: the FCL Jacobian's cross product and
-second-body sign, the IK layer's tilt hold, the task-space action map).
+retiring a mutant (six had gone stale before this test: the FCL Jacobian's cross product and
+second-body sign, the IK layer's tilt hold, the task-space action map, and two information-density
+snippets that came to occur twice).
 """
 
 from __future__ import annotations

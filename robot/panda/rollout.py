@@ -194,7 +194,7 @@ def rollout(task: PandaTask, policy: Policy, start: np.ndarray, **kwargs) -> Rol
 
     Keyword arguments as :func:`rollouts`.
     """
-    return rollouts(task, policy, np.asarray(start, dtype=float)[None], **kwargs)[0]
+    return rollouts(task, policy, _as_configuration(start, "rollout start")[None], **kwargs)[0]
 
 
 def rollouts(
@@ -254,8 +254,8 @@ def rollouts(
     if not (math.isfinite(max_time) and max_time > 0):
         raise InvalidInputError(f"max_time must be finite and > 0, got {max_time!r}")
     starts = np.asarray(starts, dtype=float)
-    if starts.ndim != 2 or len(starts) == 0:
-        raise InvalidInputError(f"starts must be a non-empty (N, 7) array, got shape {starts.shape}")
+    if starts.ndim != 2 or starts.shape[1] != 7 or len(starts) == 0:
+        raise InvalidInputError(f"starts must be a non-empty (N, 7) array, got {starts.shape}")
     panda: PandaModel = load_panda()
     world = world_for(task) if world is None else world
     for start in starts:
@@ -331,9 +331,6 @@ def rollouts(
 def success_rate(task: PandaTask, policy: Policy, starts: np.ndarray, **kwargs) -> float:
     """Fraction of successful :func:`rollouts` from the rows of ``starts`` ``(N, 7)``, stepped together.
 
-    Keyword arguments are passed to :func:`rollouts` (one ``rng`` is shared by all rollouts).
+    Keyword arguments are passed to :func:`rollouts` (one ``rng`` is shared by all rollouts), which checks ``starts``.
     """
-    starts = np.asarray(starts, dtype=float)
-    if starts.ndim != 2 or starts.shape[1] != 7 or len(starts) == 0:
-        raise InvalidInputError(f"starts must be a non-empty (N, 7) array, got {starts.shape}")
     return float(np.mean([r.success for r in rollouts(task, policy, starts, **kwargs)]))
