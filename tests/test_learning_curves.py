@@ -73,3 +73,24 @@ def test_paired_difference_and_reach():
     assert lc.first_reaching(np.array([0.2, 0.85, 0.95]), np.array([2, 3, 4]), 0.9) == 4
     assert lc.first_reaching(np.array([0.2, 0.5]), np.array([2, 3]), 0.9) == np.inf
     assert lc.parse_spec("coverage@radius=0.2;n_candidates=50") == ("coverage", {"radius": 0.2, "n_candidates": 50})
+
+
+@pytest.mark.parametrize("flags", [["--first-seed", "-1"], ["--seeds", "0"]])
+def test_bad_seed_ranges_are_refused_before_anything_runs(tmp_path, capsys, flags):
+    out = tmp_path / "lc"
+    with pytest.raises(SystemExit) as exc:
+        lc.main(["--layouts", "reach2d", "--strategies", "random", "--rounds", "0", "--out", str(out), *flags])
+    assert exc.value.code == 2
+    assert "--first-seed" in capsys.readouterr().err
+    assert not out.with_suffix(".jsonl").exists()
+
+
+def test_first_seed_runs_the_same_seeds_a_whole_run_would(tmp_path):
+    """``--first-seed 1 --seeds 1`` runs seed 1 alone, row for row what seed 1 of a whole run gives."""
+    out = tmp_path / "split"
+    assert lc.main(["--layouts", "reach2d", "--strategies", "random", "--first-seed", "1", "--seeds", "1",
+                    "--rounds", "1", "--held-out", "20", "--jobs", "1", "--out", str(out)]) == 0
+    rows = json.loads(out.with_suffix(".json").read_text())["rows"]
+    assert {r["seed"] for r in rows} == {1}
+    alone = lc.run_one(_job(tmp_path, "random", 1, rounds=1) | {"stabilizer": "auto", "n_components": None})
+    assert _strip(rows) == _strip(alone)
