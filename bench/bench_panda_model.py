@@ -75,7 +75,8 @@ def fitted_policy(world: PandaWorld, demonstrations) -> ProductOfExperts:
     demos = [world.to_policy_space(d) for d in demonstrations]
     S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
     policy = BGMMPolicy(world.defaults["n_components"], random_state=0).fit(S, A)
-    tracker = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor")).fit(S, A)
+    tracker = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor"),
+                                axes=world.defaults.get("tracker_axes", "isotropic")).fit(S, A)
     return ProductOfExperts(policy, tracker)
 
 

@@ -80,7 +80,8 @@ def main(argv=None) -> int:
     S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
     tracker = world.stabilizer()
     if args.stabilizer == "calibrated":
-        tracker = CalibratedTracker(tracker, anchor=world.defaults.get("tracker_anchor")).fit(S, A)
+        tracker = CalibratedTracker(tracker, anchor=world.defaults.get("tracker_anchor"),
+                                    axes=world.defaults.get("tracker_axes", "isotropic")).fit(S, A)
     policy = ProductOfExperts(BGMMPolicy(args.n_components, random_state=args.seed).fit(S, A), tracker)
     cw = world.collision
     margin = task.tolerances.collision_margin

@@ -64,7 +64,8 @@ def main(argv=None) -> int:
             policy = BGMMPolicy(args.n_components, random_state=seed).fit(S, A)
             tracker = world.stabilizer()
             if args.stabilizer == "calibrated":
-                tracker = CalibratedTracker(tracker, anchor=world.defaults.get("tracker_anchor")).fit(S, A)
+                tracker = CalibratedTracker(tracker, anchor=world.defaults.get("tracker_anchor"),
+                                            axes=world.defaults.get("tracker_axes", "isotropic")).fit(S, A)
             outs = [world.rollout(ProductOfExperts(policy, tracker), q) for q in held]
             reasons = Counter(o.reason for o in outs if o.reason)
             print(f"| {space} | {seed} | {np.mean([o.success for o in outs]):.2f} ({len(held)} starts) | "

@@ -68,7 +68,8 @@ def main(argv=None) -> int:
             data = [world.to_policy_space(d) for d in demos[:count]]
             S, A = np.concatenate([d.states for d in data]), np.concatenate([d.actions for d in data])
             bgmm = BGMMPolicy(k, random_state=seed).fit(S, A)
-            calibrated = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor")).fit(S, A)
+            calibrated = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor"),
+                                           axes=world.defaults.get("tracker_axes", "isotropic")).fit(S, A)
             trackers = {"calibrated": calibrated, "fixed": world.stabilizer()}
             auto, predicted = auto_stabilizer(world.planning_model(), bgmm, calibrated, trackers["fixed"], monitor)
             for name in args.trackers.split(","):

@@ -10,7 +10,10 @@ from .conditioning import PARTS
 from .errors import InvalidInputError, NotFittedError
 from .mixtures import GaussianMixture
 
-__all__ = ["LinearTracker", "CalibratedTracker", "ProductOfExperts"]
+__all__ = ["LinearTracker", "CalibratedTracker", "ProductOfExperts", "TRACKER_AXES"]
+
+#: How :class:`CalibratedTracker` shapes its covariance: one variance, or one per action axis.
+TRACKER_AXES = ("isotropic", "per-axis")
 
 
 class LinearTracker:
@@ -101,14 +104,33 @@ class CalibratedTracker:
     off and the rollouts settle 2–5 cm short of a 2 cm tolerance once the data grows (README,
     Panda); at the floor it is 1–2 mm off.
 
+    **Per-axis fit** (``axes="per-axis"``): the same fit on each action axis's own squared
+    residual :math:`(u_{t,j} - \mu_{s,j}(x_t))^2`, so that
+
+    .. math::
+        \Sigma_s(x) = \operatorname{diag}_j\big(a_j \lVert x - x_g \rVert^2 + b_j\big).
+
+    For actions in mixed units (the Panda's cup twist: m/s and a yaw rate in rad/s) one
+    isotropic variance is the mean of very different residuals: the demonstrated yaw rates
+    (up to 2 rad/s) make it too tight for the translations' scale it does not fit and, on
+    the yaw rate, tight enough to pull the product's yaw rate toward the tracker's; through
+    the BGMM's correlation of yaw rate and speed that slows the translation too (one
+    demonstrated state: BGMM 0.99 m/s, product 0.26 m/s). Per axis, the yaw rate's own
+    residuals set its variance (README, Panda "the tracker per axis").
+
     Args:
         tracker: the :class:`LinearTracker` whose mean is kept.
         floor: smallest ``b`` (variance at the goal).
         anchor: ``None`` (the joint fit), the fraction ``f ∈ (0, 1)`` of the anchored fit, or
             ``"floor"`` (the floor-anchored fit).
+        axes: ``"isotropic"`` (one variance for all action axes) or ``"per-axis"``.
+
+    Attributes:
+        slope_, offset_: ``a`` and ``b`` (floats; ``(D,)`` arrays with ``axes="per-axis"``).
     """
 
-    def __init__(self, tracker: LinearTracker, floor: float = 1e-4, anchor: float | None = None):
+    def __init__(self, tracker: LinearTracker, floor: float = 1e-4, anchor: float | None = None,
+                 axes: str = "isotropic"):
         if not isinstance(tracker, LinearTracker):
             raise InvalidInputError(f"tracker must be a LinearTracker, got {type(tracker).__name__}")
         if not (np.isfinite(floor) and floor > 0):
@@ -118,6 +140,9 @@ class CalibratedTracker:
                     and np.isfinite(anchor) and 0 < anchor < 1)
         if not (named or fraction):
             raise InvalidInputError(f"anchor must be None, 'floor' or a fraction in (0, 1), got {anchor!r}")
+        if axes not in TRACKER_AXES:
+            raise InvalidInputError(f"axes must be one of {TRACKER_AXES}, got {axes!r}")
+        self.axes = axes
         self.tracker = tracker
         self.floor = float(floor)
         self.anchor = anchor if named else float(anchor)
@@ -137,21 +162,27 @@ class CalibratedTracker:
                 f"states and actions must both be (N, {self.dim}), got {S.shape} and {A.shape}")
         if len(S) < 2:
             raise InvalidInputError(f"the calibration needs at least 2 pairs, got {len(S)}")
-        resid = np.mean((A - self.tracker.mean(S)) ** 2, axis=1)
         d2 = np.sum((S - self.goal) ** 2, axis=1)
+        if self.axes == "isotropic":
+            self.slope_, self.offset_ = self._fit_axis(np.mean((A - self.tracker.mean(S)) ** 2, axis=1), d2)
+            return self
+        fits = [self._fit_axis(r, d2) for r in ((A - self.tracker.mean(S)) ** 2).T]
+        self.slope_ = frozen(np.array([a for a, _ in fits]))
+        self.offset_ = frozen(np.array([b for _, b in fits]))
+        return self
+
+    def _fit_axis(self, resid: np.ndarray, d2: np.ndarray) -> tuple[float, float]:
+        """``(a, b)`` of the squared residuals ``resid (N,)`` on the squared goal distances ``d2 (N,)``."""
         if self.anchor is None:
             coef, *_ = np.linalg.lstsq(np.stack([d2, np.ones_like(d2)], axis=1), resid, rcond=None)
-            self.slope_ = float(max(coef[0], 1e-6))
-            self.offset_ = float(max(coef[1], self.floor))
-            return self
+            return float(max(coef[0], 1e-6)), float(max(coef[1], self.floor))
         if self.anchor == "floor":
-            self.offset_ = self.floor
+            offset = self.floor
         else:
             near = np.argsort(d2, kind="stable")[: max(2, int(np.ceil(self.anchor * len(d2))))]
-            self.offset_ = float(max(np.mean(resid[near]), self.floor))
-        slope = np.sum((resid - self.offset_) * d2) / np.sum(d2 ** 2) if np.any(d2 > 0) else 0.0
-        self.slope_ = float(max(slope, 1e-6))
-        return self
+            offset = float(max(np.mean(resid[near]), self.floor))
+        slope = np.sum((resid - offset) * d2) / np.sum(d2 ** 2) if np.any(d2 > 0) else 0.0
+        return float(max(slope, 1e-6)), offset
 
     def mean(self, X) -> np.ndarray:
         return self.tracker.mean(X)
@@ -160,14 +191,17 @@ class CalibratedTracker:
         return self.tracker.mean(X)
 
     def covariance_at(self, X) -> np.ndarray:
-        """``Σ_s(x) = (a d² + b) I``: ``(N, D, D)`` for ``(N, D)`` states, ``(D, D)`` for one."""
+        """``Σ_s(x) = (a d² + b) I`` (per axis: ``diag_j(a_j d² + b_j)``): ``(N, D, D)`` for ``(N, D)`` states,
+        ``(D, D)`` for one."""
         if not hasattr(self, "slope_"):
             raise NotFittedError("CalibratedTracker is not fitted; call fit(states, actions) first")
         X = as_finite_array(X, "x")
         if X.shape[-1] != self.dim:
             raise InvalidInputError(f"x must have {self.dim} columns, got shape {X.shape}")
-        var = self.slope_ * np.sum((X - self.goal) ** 2, axis=-1) + self.offset_
-        return var[..., None, None] * np.eye(self.dim)
+        d2 = np.sum((X - self.goal) ** 2, axis=-1)
+        if self.axes == "isotropic":
+            return (self.slope_ * d2 + self.offset_)[..., None, None] * np.eye(self.dim)
+        return (d2[..., None] * self.slope_ + self.offset_)[..., None] * np.eye(self.dim)
 
 
 class ProductOfExperts:

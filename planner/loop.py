@@ -253,6 +253,7 @@ class ActiveLearner:
                 raise InvalidInputError("demonstrations: need at least one demonstration")
         self._base_tracker = world.stabilizer()
         self._tracker_anchor = defaults.get("tracker_anchor")  # the kind's CalibratedTracker fit (None: joint)
+        self._tracker_axes = defaults.get("tracker_axes", "isotropic")
         self.tracker = self._base_tracker
         self._fit()
         self._planner: QueryPlanner | None = None
@@ -289,7 +290,7 @@ class ActiveLearner:
         return np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
 
     def _fit(self) -> None:
-        """Refit the BGMM and the executed policy's tracker.
+        """Refit the BGMM, the planning model's calibration (when it has one) and the executed policy's tracker.
 
         ``stabilizer="auto"``: of the calibrated and the fixed tracker, the one
         whose product of experts the planning model predicts to succeed from
@@ -299,7 +300,11 @@ class ActiveLearner:
         """
         states, actions = self._data()
         self.policy.fit(states, actions)
-        calibrated = CalibratedTracker(self._base_tracker, anchor=self._tracker_anchor).fit(states, actions)
+        calibrate = getattr(self.model, "calibrated", None)
+        if callable(calibrate):  # what the planning model identifies from the demonstrations (its docstring)
+            self.model = calibrate(self.demonstrations)
+        calibrated = CalibratedTracker(self._base_tracker, anchor=self._tracker_anchor,
+                                       axes=self._tracker_axes).fit(states, actions)
         choice = "calibrated" if self.stabilizer in ("auto", "calibrated") else "fixed"
         self._monitor_rate = None  # the monitor of this fit, computed once (here with auto, else on first use)
         if self.stabilizer == "auto" and self.model is not None:

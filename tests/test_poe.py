@@ -182,6 +182,34 @@ class TestCalibratedTracker:
         assert_allclose(cov[:, 0, 1], 0.0)
         assert t.covariance_at(S[0]).shape == (2, 2)
 
+    def test_per_axis_fit_recovers_each_axis_law(self):
+        """Residuals with variance ``a_j d² + b_j`` on axes of very different scales: the per-axis fit
+        recovers each ``(a_j, b_j)``; the isotropic one is their mean on every axis."""
+        rng = np.random.default_rng(5)
+        base = LinearTracker([0.5, -0.2, 0.1], 0.05)
+        S = rng.uniform(-1, 1, (40_000, 3))
+        d2 = np.sum((S - base.goal) ** 2, axis=1)
+        a, b = np.array([0.02, 0.05, 1.5]), np.array([0.001, 0.002, 0.05])
+        A = base.mean(S) + np.sqrt(d2[:, None] * a + b) * rng.standard_normal(S.shape)
+        from models import CalibratedTracker
+
+        t = CalibratedTracker(base, axes="per-axis").fit(S, A)
+        assert t.slope_.shape == (3,) and t.offset_.shape == (3,)
+        assert_allclose(t.slope_, a, rtol=0.05)
+        assert_allclose(t.offset_, b, atol=0.025)  # the intercepts: noisier where the slope is large
+        cov = t.covariance_at(S[:4])
+        assert cov.shape == (4, 3, 3)
+        assert_allclose(np.diagonal(cov, axis1=1, axis2=2), d2[:4, None] * t.slope_ + t.offset_, rtol=1e-12)
+        assert_allclose(cov - np.einsum("nii->ni", cov)[..., None] * np.eye(3), 0.0)  # diagonal
+        iso = CalibratedTracker(base).fit(S, A)
+        assert iso.slope_ == pytest.approx(np.mean(a), rel=0.05)
+        floor = CalibratedTracker(base, anchor="floor", axes="per-axis").fit(S, A)
+        assert np.all(floor.offset_ == 1e-4)
+        from models.errors import InvalidInputError
+
+        with pytest.raises(InvalidInputError, match="axes must be one of"):
+            CalibratedTracker(base, axes="diagonal")
+
     def test_anchored_fit_measures_the_goal_variance_near_the_goal(self):
         """Residuals 0.01 within 0.1 of the goal, 1.0 at mid range, 0.0 far away (not monotone in d):
         the joint fit loses the goal (a clipped, b ≈ the mean); the anchored fit keeps b = 0.01."""

@@ -19,6 +19,9 @@ class PlanningModel(Protocol):
     ``simulate(policy, starts)`` returns an object with a boolean ``success``
     array ``(N,)`` and, with ``record=True``, ``paths`` (one ``(T_i + 1, D)``
     array of visited states per start); see ``robot.point2d.planning_model``.
+    Optional: ``calibrated(demonstrations) -> PlanningModel``, the model with what it
+    identifies from the demonstrations the learner holds (the loop calls it at every
+    refit; e.g. the Panda's servo gain, ``robot.panda.planning_model``).
     """
 
     def simulate(self, policy, starts: np.ndarray, *, record: bool = False): ...

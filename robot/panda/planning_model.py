@@ -1,12 +1,13 @@
 r"""The planner's own model of the Panda task: a kinematic rollout against the FCL world, no MuJoCo.
 
 A query strategy may predict what the current policy does from a start, but
-not ask MuJoCo or the teacher. MuJoCo's joint servos track their target
-``clip(q + dt·u, limits)`` within about a milliradian per period
-(:mod:`robot.panda.rollout`), so the model takes the target as the next state:
+not ask MuJoCo or the teacher. The arm's joint servos are given the target
+``clip(q + dt·u, limits)`` every period (:mod:`robot.panda.rollout`) and
+reach only part of it within the period; the model moves by the same part,
+the servo gain ``α``:
 
 .. math::
-    q_{k+1} = \operatorname{clip}\big(q_k + dt\,\operatorname{clip}(u_k, -\dot q_{\max}, \dot q_{\max}),\;
+    q_{k+1} = \operatorname{clip}\big(q_k + \alpha\, dt\,\operatorname{clip}(u_k, -\dot q_{\max}, \dot q_{\max}),\;
               q_{\min}, q_{\max}\big), \qquad u_k = \pi(q_k),
 
 with ``π`` the executed joint-velocity policy (the learned policy itself in
@@ -22,7 +23,14 @@ penetrating, :class:`~robot.panda.batch_collision.BatchCollisionCheck`:
 (``"tilted"``); ``"timeout"`` after ``max_time``. The cup pose and the tilt
 come from the same batched forward kinematics as the contacts.
 
-What it leaves out: the servos' lag and MuJoCo's contacts during a period
+``α`` is identified from the demonstrations the learner holds (:meth:`ArmPlanningModel.calibrated`:
+the least-squares ratio of each period's realised joint displacement to its commanded one),
+so the model knows the robot only through data it was given. On the simulated Panda the
+demonstrations give ``α ≈ 0.665`` (every demonstration's median within 0.66–0.67): a learned
+policy's rollout takes 1.5× the periods the kinematic ``α = 1`` predicts, which is the
+difference between reaching the target and a timeout for slow policies.
+
+What it leaves out: the servos' lag beyond ``α`` (a first-order response) and MuJoCo's contacts during a period
 (it checks the state at the period's end), and MuJoCo's geometry (a convex
 hull per mesh, where FCL has one per link: the model is the more cautious).
 ``tests/panda/test_panda_planning_model.py`` pins the agreement with MuJoCo's verdicts.
@@ -30,6 +38,7 @@ hull per mesh, where FCL has one per link: the model is the more cautious).
 
 from __future__ import annotations
 
+import copy
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
@@ -61,12 +70,18 @@ class ArmPlanningModel:
             policy the arm executes (default: the policy itself, joint space).
         state: maps ``(n, 7)`` configurations to the policy's states, for
             :attr:`Outcomes.paths` (default: the configurations, joint space).
+        gain: the servo gain ``α`` (the module docstring), in ``(0, 2]``; 1 is the kinematic model.
     """
 
     def __init__(self, task: PandaTask, collision: CollisionWorld, *,
-                 executable: Callable | None = None, state: Callable[[np.ndarray], np.ndarray] | None = None):
+                 executable: Callable | None = None, state: Callable[[np.ndarray], np.ndarray] | None = None,
+                 gain: float = 1.0):
         if not isinstance(collision, CollisionWorld):
             raise InvalidInputError(f"ArmPlanningModel needs a CollisionWorld, got {type(collision).__name__}")
+        gain = float(gain)
+        if not (np.isfinite(gain) and 0 < gain <= 2):
+            raise InvalidInputError(f"gain must be in (0, 2], got {gain!r}")
+        self.gain = gain
         self.task = task
         self.check = BatchCollisionCheck(collision)
         self._cup = self.check.poses.cup
@@ -76,6 +91,48 @@ class ArmPlanningModel:
         self.lower, self.upper = np.asarray(panda.lower, float), np.asarray(panda.upper, float)
         self.max_speed = np.asarray(panda.velocity_limit, float)
         self.nq = int(panda.nq)
+
+    @staticmethod
+    def servo_gain(demonstrations, dt: float, lower, upper, max_speed) -> float | None:
+        r"""``α``: the least-squares ratio of realised to commanded joint displacement in ``demonstrations``.
+
+        .. math::
+            \alpha = \frac{\sum_t \langle q_{t+1} - q_t,\; dt\,\bar u_t \rangle}{\sum_t \lVert dt\,\bar u_t \rVert^2},
+            \qquad \bar u_t = \operatorname{clip}(u_t, -\dot q_{\max}, \dot q_{\max}),
+
+        over every period of every demonstration (``states (T, 7)`` the configurations the
+        commands ``actions (T, 7)`` were applied at) whose target ``q_t + dt ū_t`` lies within
+        the joint limits. ``None`` when no period commands any motion.
+        """
+        num = den = 0.0
+        for demo in demonstrations:
+            Q, U = np.asarray(demo.states, dtype=float), np.asarray(demo.actions, dtype=float)
+            if Q.ndim != 2 or len(Q) < 2:
+                continue
+            step = dt * np.minimum(np.maximum(U[:-1], -max_speed), max_speed)
+            inside = np.all((Q[:-1] + step >= lower) & (Q[:-1] + step <= upper), axis=1)
+            num += float(np.sum((Q[1:] - Q[:-1])[inside] * step[inside]))
+            den += float(np.sum(step[inside] ** 2))
+        return num / den if den > 0 else None
+
+    def calibrated(self, demonstrations) -> ArmPlanningModel:
+        """This model with the servo gain identified from ``demonstrations`` (joint space, :meth:`servo_gain`);
+        this model itself when they command no motion.
+
+        Raises:
+            InvalidInputError: the identified gain is outside ``(0, 2]`` (the demonstrations do not move
+                the way they command, e.g. states and actions of different robots).
+        """
+        gain = self.servo_gain(demonstrations, self.task.dt, self.lower, self.upper, self.max_speed)
+        if gain is None or gain == self.gain:
+            return self
+        if not (0 < gain <= 2):
+            raise InvalidInputError(
+                f"the demonstrations realise {gain:.3g} of their commanded joint displacement (expected in (0, 2]): "
+                "are their states and actions from the same arm and control period?")
+        model = copy.copy(self)
+        model.gain = float(gain)
+        return model
 
     def _cup_error(self, p: np.ndarray) -> np.ndarray:
         """``(n,)`` distance of the cup centre to the target, from body positions ``p (n, B, 3)``."""
@@ -114,7 +171,7 @@ class ArmPlanningModel:
                 break
             idx, U = batch.commands(command, idx, nq, "the executed policy")
             U = np.minimum(np.maximum(U, -self.max_speed), self.max_speed)
-            Q[idx] = np.minimum(np.maximum(Q[idx] + task.dt * U, self.lower), self.upper)
+            Q[idx] = np.minimum(np.maximum(Q[idx] + (self.gain * task.dt) * U, self.lower), self.upper)
             batch.steps[idx] += 1
             if record:
                 history[k + 1, idx] = Q[idx]

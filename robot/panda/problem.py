@@ -35,13 +35,18 @@ __all__ = ["DEFAULTS", "panda_problem"]
 #: variance at the goal the floor, so the product's fixed point stays within 1–2 mm of the target as the data
 #: grows (the 10 %-anchored fit of session 4 left the rollouts settling 2–5 cm short at 21–26 demonstrations;
 #: README "the goal variance").
+#: ``tracker_axes``: ``"per-axis"``, one calibrated variance per axis of the cup twist (m/s and rad/s, the
+#: isotropic one slowed the product 3-4x on the demonstrated fast yaw: held-out success of the same fitted
+#: models, isotropic -> per-axis: 0.90 -> 0.94 at 11 demonstrations, 0.80 / 0.86 / 0.84 -> 0.98 / 0.98 / 0.94 at
+#: 26, README "the tracker per axis"); a joint-space policy (joint velocities, one unit) keeps ``"isotropic"``.
 #: The joint-space policy's truncation: 20. The capacity study above is of the task space; in joint
 #: space 40 components put the planning model's verdict agreement with MuJoCo at 88 % of the 100 pinned
 #: starts (20: 92 %; most of the difference a collision predicted where MuJoCo's arm tilts first).
 JOINT_COMPONENTS = 20
 DEFAULTS = {"n_components": 40, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
             "solver_options": {"tol": 1e-6, "max_iter": 100},
-            "strategy": "visits", "monitor_starts": 40, "n_candidates": 40, "tracker_anchor": "floor"}
+            "strategy": "visits", "monitor_starts": 40, "n_candidates": 40, "tracker_anchor": "floor",
+            "tracker_axes": "per-axis"}
 
 
 def panda_problem(task, policy, beta: float = 1.0, limit_sigma: float = 0.05, upright_sigma: float | None = None,

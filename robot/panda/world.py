@@ -79,7 +79,7 @@ class PandaWorld:
 
     Attributes:
         defaults: the kind's BGMM and planner settings (:data:`robot.panda.problem.DEFAULTS`; a joint-space
-            policy keeps :data:`~robot.panda.problem.JOINT_COMPONENTS`).
+            policy keeps :data:`~robot.panda.problem.JOINT_COMPONENTS` and the isotropic tracker).
         barrier: the :class:`~robot.panda.clearance_barrier.ClearanceBarrier` of :meth:`executable`, or ``None``.
     """
 
@@ -95,7 +95,7 @@ class PandaWorld:
         self.features = CupFeatures(self.panda, task.cup.placement)
         self.policy_space = task.policy_space
         if self.policy_space == "joint":
-            self.defaults = {**DEFAULTS, "n_components": JOINT_COMPONENTS}
+            self.defaults = {**DEFAULTS, "n_components": JOINT_COMPONENTS, "tracker_axes": "isotropic"}
         self._kinematic_model: ArmPlanningModel | None = None
         self.barrier = ClearanceBarrier.for_task(task, self.collision) if barrier else None
         self.sampler = (RegionStartSampler(task, self.feasibility_margin, self.features)

@@ -11,6 +11,7 @@ from scipy.optimize import linprog
 
 from models import BGMMPolicy, CalibratedTracker, ProductOfExperts
 from models.errors import InvalidInputError
+from robot.demonstration import Demonstration
 from robot.panda.batch_collision import BatchCollisionCheck
 from robot.panda.oriented_box import OrientedBox, boxes_overlap
 from robot.panda.planning_model import VERDICTS, ArmPlanningModel
@@ -47,7 +48,8 @@ def policies(worlds, demonstrations):
         demos = [world.to_policy_space(d) for d in demonstrations]
         S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
         policy = BGMMPolicy(world.defaults["n_components"], random_state=0).fit(S, A)
-        tracker = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor")).fit(S, A)
+        tracker = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor"),
+                                    axes=world.defaults.get("tracker_axes", "isotropic")).fit(S, A)
         out[space] = ProductOfExperts(policy, tracker)
     return out
 
@@ -63,8 +65,14 @@ def starts(worlds):
     return _region_starts(worlds["task"], 20, seed=5)
 
 
-def _agreement(world, policy, starts):
-    pred = world.kinematic_model().simulate(policy, starts).reasons()
+@pytest.fixture(scope="module")
+def models(worlds, demonstrations):
+    """Per space, the loop's planning model: the kinematic model with the servo gain of the demonstrations."""
+    return {space: world.kinematic_model().calibrated(demonstrations) for space, world in worlds.items()}
+
+
+def _agreement(world, policy, starts, model):
+    pred = model.simulate(policy, starts).reasons()
     real = [world.rollout(policy, s).reason for s in starts]
     verdict = np.mean([p == r for p, r in zip(pred, real)])
     success = np.mean([(p == "") == (r == "") for p, r in zip(pred, real)])
@@ -72,9 +80,9 @@ def _agreement(world, policy, starts):
 
 
 @pytest.mark.parametrize("space", SPACES)
-def test_verdicts_agree_with_mujoco_on_20_starts(worlds, policies, starts, space):
+def test_verdicts_agree_with_mujoco_on_20_starts(worlds, policies, models, starts, space):
     """Measured: task space 19/20 verdicts (19/20 success vs failure), joint space 18/20 (20/20)."""
-    verdict, success, pred, real = _agreement(worlds[space], policies[space], starts)
+    verdict, success, pred, real = _agreement(worlds[space], policies[space], starts, models[space])
     assert verdict >= 0.9 and success >= 0.9, f"{space}: verdicts {verdict:.0%}, success {success:.0%}\n{pred}\n{real}"
     assert len(set(real)) >= 2  # not vacuous: several outcomes occur
 
@@ -82,13 +90,13 @@ def test_verdicts_agree_with_mujoco_on_20_starts(worlds, policies, starts, space
 @pytest.mark.slow
 @pytest.mark.skipif(not FULL, reason="100 MuJoCo rollouts per space take ~2 min; ACTIVE_BGMM_FULL=1 runs them")
 @pytest.mark.parametrize("space", SPACES)
-def test_verdicts_agree_with_mujoco_on_100_starts(worlds, policies, space):
+def test_verdicts_agree_with_mujoco_on_100_starts(worlds, policies, models, space):
     """The pinned rate. Measured on these 100 starts: task space 92 % of the verdicts (93 % success vs
     failure), joint space 90 % (98 %). The disagreements: FCL's one hull per link (MuJoCo: one per mesh)
     and the servos' lag on fast commands (the model is kinematic) make the model see contacts MuJoCo
     does not, and MuJoCo's arm stalls a few millimetres short of the tolerance where the model arrives."""
     starts = _region_starts(worlds["task"], 100, seed=0)
-    verdict, success, pred, real = _agreement(worlds[space], policies[space], starts)
+    verdict, success, pred, real = _agreement(worlds[space], policies[space], starts, models[space])
     assert verdict >= 0.9 and success >= 0.9, f"{space}: verdicts {verdict:.0%}, success {success:.0%}"
 
 
@@ -131,6 +139,74 @@ def test_paths_are_in_the_policy_space_and_configurations_follow_the_kinematic_r
         np.testing.assert_allclose(Q[1:], np.clip(Q[:-1] + dt * U, panda.lower, panda.upper), atol=1e-12)
     joint = worlds["joint"].kinematic_model().simulate(policies["joint"], starts[:2], record=True)
     assert all(np.array_equal(p, c) for p, c in zip(joint.paths, joint.configurations))
+
+
+def _synthetic(world, gain, rng, n=3, T=30):
+    """Demonstrations whose every period moves ``gain`` of its (speed-clipped) command."""
+    panda, dt = world.panda, world.task.dt
+    demos = []
+    for _ in range(n):
+        U = rng.normal(0, 0.5, (T, 7))
+        Q = [world.task.starts[0] + rng.normal(0, 0.1, 7)]
+        for u in U[:-1]:
+            Q.append(Q[-1] + gain * dt * np.clip(u, -panda.velocity_limit, panda.velocity_limit))
+        demos.append(Demonstration(np.array(Q), U, Q[0], dt, True))
+    return demos
+
+
+def test_servo_gain_is_identified_from_the_demonstrations(worlds, demonstrations):
+    """``calibrated``: the least-squares ratio of realised to commanded displacement, exact on synthetic
+    demonstrations; periods whose target leaves the joint limits do not count."""
+    world = worlds["joint"]
+    model = world.kinematic_model()
+    assert model.gain == 1.0
+    rng = np.random.default_rng(0)
+    demos = _synthetic(world, 0.6, rng)
+    fitted = model.calibrated(demos)
+    assert fitted is not model and model.gain == 1.0  # a new model; the world's own is untouched
+    assert fitted.gain == pytest.approx(0.6, abs=1e-12)
+    # periods pushed against a joint limit (the target clipped, the arm held there) are left out
+    panda, dt = world.panda, world.task.dt
+    U = rng.normal(0, 0.2, (30, 7))
+    U[:15, 0] = 5.0  # joint 1 at its upper limit and commanded beyond it for 15 periods, then back
+    U[15:, 0] = -0.3
+    Q = [np.r_[panda.upper[0], world.task.starts[0][1:]]]
+    for u in U[:-1]:
+        Q.append(np.minimum(Q[-1] + 0.6 * dt * np.clip(u, -panda.velocity_limit, panda.velocity_limit), panda.upper))
+    held = Demonstration(np.array(Q), U, Q[0], dt, True)
+    assert np.all(held.states[:16, 0] == panda.upper[0])
+    assert model.calibrated([held, *demos]).gain == pytest.approx(0.6, abs=1e-12)
+    # no motion commanded: nothing to identify, the same model
+    still = Demonstration(np.tile(Q[0], (5, 1)), np.zeros((5, 7)), Q[0], dt, True)
+    assert model.calibrated([still]) is model
+    # demonstrations that move against their commands are refused with the ratio
+    with pytest.raises(InvalidInputError, match=r"realise -1 of their commanded joint displacement"):
+        model.calibrated(_synthetic(world, -1.0, rng))
+    for bad in (0.0, -0.5, 2.5, float("nan")):
+        with pytest.raises(InvalidInputError, match=r"gain must be in \(0, 2\]"):
+            ArmPlanningModel(world.task, world.collision, gain=bad)
+    # the teacher's MuJoCo demonstrations: the servos reach two thirds of each period's target
+    assert 0.6 < model.calibrated(demonstrations).gain < 0.7
+
+
+def test_the_calibrated_model_follows_mujoco_where_the_kinematic_one_runs_ahead(worlds, demonstrations, starts):
+    """Base and wrist yaw at a constant speed until the cup tilts or the arm touches something: MuJoCo
+    and the calibrated model end the same way within 2 periods, the kinematic model (``α = 1``) a
+    third sooner. Measured on these 4 starts: MuJoCo 21, 21, 19, 19 periods; calibrated 23, 21, 20, 20;
+    kinematic 15, 14, 13, 13."""
+    world = worlds["joint"]
+    fitted = world.kinematic_model().calibrated(demonstrations)
+    u = np.zeros(7)
+    u[0], u[6] = 0.1, -0.2
+    ours = fitted.simulate(Constant(u), starts[:4], max_time=2.0, record=True)
+    kin = world.kinematic_model().simulate(Constant(u), starts[:4], max_time=2.0)
+    for i, s in enumerate(starts[:4]):
+        real = world.rollout(Constant(u), s, max_time=2.0)
+        n = len(real.states) - 1
+        assert real.reason in ("tilted", "collision") and ours.reasons()[i] == real.reason
+        assert abs(ours.steps[i] - n) <= 2 and kin.steps[i] <= 0.75 * n
+    Q = ours.configurations[0]
+    np.testing.assert_allclose(np.diff(Q[:, 0]), fitted.gain * world.task.dt * u[0], rtol=1e-9)
 
 
 class Constant:
@@ -238,6 +314,12 @@ def test_rollout_strategies_run_on_the_panda_with_its_planning_model(worlds, dem
     learner = ActiveLearner(world, strategy=name, seed=0, monitor_q=False, monitor_starts=8,
                             demonstrations=list(demonstrations), evaluate=lambda policy: 0.0)
     assert learner.strategy.n_candidates == world.defaults["n_candidates"]
+    # the loop's planning model carries the servo gain of the demonstrations it holds
+    assert learner.model.gain == world.kinematic_model().calibrated(demonstrations).gain < 1.0
+    # the cup twist's mixed units: one tracker variance per axis (joint space: one for all)
+    assert world.defaults["tracker_axes"] == "per-axis"
+    assert learner.stabilizer_used == "fixed" or learner.tracker.slope_.shape == (4,)
+    assert worlds["joint"].defaults["tracker_axes"] == "isotropic"
     learner.strategy = make_strategy(name, n_candidates=12)  # the test's budget (a region start is ~0.19 s of IK)
     assert 0.0 <= learner.predicted_success() <= 1.0 and learner.stabilizer_used in ("calibrated", "fixed")
     _, res = learner.propose(2)
