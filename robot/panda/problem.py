@@ -28,9 +28,11 @@ __all__ = ["DEFAULTS", "panda_problem"]
 #: The Panda's runs stop at 100 iterations (converged runs take 25-100; the few
 #: that wander to 200 cost a whole core for 1.7 s) and at tolerance 1e-6.
 #: Measured trade-offs in README.md.
-#: The loop's settings of this kind: its default strategy (``visits``: over 15 rounds, 5 paired seeds, ahead of random by
-#: ≥ 2 SE from round 9 (20 demonstrations) on, 0.95 against 0.85 at 26, README "15 rounds"), the monitor's fixed starts and the rollout strategies'
-#: candidates per round (a region-of-interest start costs ~0.19 s of IK, a kinematic rollout ~14 ms).
+#: The loop's settings of this kind: its default strategy (``visits``: over 15 rounds, 5 paired seeds; with the
+#: isotropic tracker and the kinematic model ahead of random by ≥ 2 SE from round 9 on, 0.95 against 0.85 at 26;
+#: with the per-axis tracker and the identified servo gain 0.98 against 0.97, ahead by ≥ 2 SE in 4 of the 15 rounds
+#: and behind by ≥ 2 SE in 1 (by 0.016); README "Learning curves with both fixes"), the monitor's fixed starts and the
+#: rollout strategies' candidates per round (a region-of-interest start costs ~0.19 s of IK).
 #: ``tracker_anchor``: the calibrated tracker's fit (:class:`models.poe.CalibratedTracker`): ``"floor"``, its
 #: variance at the goal the floor, so the product's fixed point stays within 1–2 mm of the target as the data
 #: grows (the 10 %-anchored fit of session 4 left the rollouts settling 2–5 cm short at 21–26 demonstrations;

@@ -91,10 +91,14 @@ def test_verdicts_agree_with_mujoco_on_20_starts(worlds, policies, models, start
 @pytest.mark.skipif(not FULL, reason="100 MuJoCo rollouts per space take ~2 min; ACTIVE_BGMM_FULL=1 runs them")
 @pytest.mark.parametrize("space", SPACES)
 def test_verdicts_agree_with_mujoco_on_100_starts(worlds, policies, models, space):
-    """The pinned rate. Measured on these 100 starts: task space 92 % of the verdicts (93 % success vs
-    failure), joint space 90 % (98 %). The disagreements: FCL's one hull per link (MuJoCo: one per mesh)
-    and the servos' lag on fast commands (the model is kinematic) make the model see contacts MuJoCo
-    does not, and MuJoCo's arm stalls a few millimetres short of the tolerance where the model arrives."""
+    """The pinned rate, for the loop's first-round policy and model (the servo gain of the 11 initial
+    demonstrations, the per-axis tracker in task space). Measured on these 100 starts: task space 96 %
+    of the verdicts (96 % success vs failure; all 4 disagreements MuJoCo contacts the model does not
+    see), joint space 92 % (94 %); the kinematic ``α = 1`` on the same policies 97 % (98 %) and 92 %
+    (95 %). Here, at 11 demonstrations, the policies arrive well within the time limit, so the gain
+    changes few verdicts; it matters for the slower policies of later rounds (README "the planning
+    model ran 1.5x ahead": verdicts 0.76 -> 0.98 on one). The rest: FCL's one hull per link (MuJoCo:
+    one per mesh) and MuJoCo's contacts within a period."""
     starts = _region_starts(worlds["task"], 100, seed=0)
     verdict, success, pred, real = _agreement(worlds[space], policies[space], starts, models[space])
     assert verdict >= 0.9 and success >= 0.9, f"{space}: verdicts {verdict:.0%}, success {success:.0%}"
