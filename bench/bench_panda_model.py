@@ -36,7 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from models import BGMMPolicy, CalibratedTracker, ProductOfExperts  # noqa: E402
+from models import BGMMPolicy, ProductOfExperts  # noqa: E402
+from planner.loop import kind_tracker  # noqa: E402
 from robot.panda.rollout import rollouts  # noqa: E402
 from robot.panda.world import PandaWorld  # noqa: E402
 from robot.tasks import load_task  # noqa: E402
@@ -75,8 +76,7 @@ def fitted_policy(world: PandaWorld, demonstrations) -> ProductOfExperts:
     demos = [world.to_policy_space(d) for d in demonstrations]
     S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
     policy = BGMMPolicy(world.defaults["n_components"], random_state=0).fit(S, A)
-    tracker = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor"),
-                                axes=world.defaults.get("tracker_axes", "isotropic")).fit(S, A)
+    tracker = kind_tracker(world.stabilizer(), world.defaults).fit(S, A)
     return ProductOfExperts(policy, tracker)
 
 

@@ -64,7 +64,8 @@ def main(argv=None) -> int:
     p.add_argument("--no-barrier", action="store_true", help="execute without the clearance barrier")
     p.add_argument("--barrier", default="", help="ClearanceBarrier.for_task options, e.g. reach=0.04,rate=0.2")
     args = p.parse_args(argv)
-    from models import BGMMPolicy, CalibratedTracker, ProductOfExperts
+    from models import BGMMPolicy, ProductOfExperts
+    from planner.loop import kind_tracker
     from robot.panda.clearance_barrier import ClearanceBarrier
     from robot.registry import make_world
     from robot.tasks import load_task
@@ -80,8 +81,7 @@ def main(argv=None) -> int:
     S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
     tracker = world.stabilizer()
     if args.stabilizer == "calibrated":
-        tracker = CalibratedTracker(tracker, anchor=world.defaults.get("tracker_anchor"),
-                                    axes=world.defaults.get("tracker_axes", "isotropic")).fit(S, A)
+        tracker = kind_tracker(tracker, world.defaults).fit(S, A)
     policy = ProductOfExperts(BGMMPolicy(args.n_components, random_state=args.seed).fit(S, A), tracker)
     cw = world.collision
     margin = task.tolerances.collision_margin

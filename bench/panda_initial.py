@@ -41,7 +41,8 @@ def main(argv=None) -> int:
                    help="the LQR's own covariance, or fitted to the demonstrations' residuals")
     p.add_argument("--no-barrier", action="store_true", help="execute without the clearance barrier")
     args = p.parse_args(argv)
-    from models import BGMMPolicy, CalibratedTracker, ProductOfExperts
+    from models import BGMMPolicy, ProductOfExperts
+    from planner.loop import kind_tracker
     from robot.registry import make_world
     from robot.tasks import load_task
     from robot.tasks.loader import task_from_dict
@@ -64,8 +65,7 @@ def main(argv=None) -> int:
             policy = BGMMPolicy(args.n_components, random_state=seed).fit(S, A)
             tracker = world.stabilizer()
             if args.stabilizer == "calibrated":
-                tracker = CalibratedTracker(tracker, anchor=world.defaults.get("tracker_anchor"),
-                                            axes=world.defaults.get("tracker_axes", "isotropic")).fit(S, A)
+                tracker = kind_tracker(tracker, world.defaults).fit(S, A)
             outs = [world.rollout(ProductOfExperts(policy, tracker), q) for q in held]
             reasons = Counter(o.reason for o in outs if o.reason)
             print(f"| {space} | {seed} | {np.mean([o.success for o in outs]):.2f} ({len(held)} starts) | "

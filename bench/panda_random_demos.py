@@ -41,9 +41,9 @@ def main(argv=None) -> int:
     p.add_argument("--trackers", default="calibrated,fixed")
     p.add_argument("--no-barrier", action="store_true")
     args = p.parse_args(argv)
-    from models import BGMMPolicy, CalibratedTracker, ProductOfExperts
+    from models import BGMMPolicy, ProductOfExperts
     from panda_failures import add_random_demonstrations
-    from planner.loop import auto_stabilizer
+    from planner.loop import auto_stabilizer, kind_tracker
     from robot.registry import make_world
     from robot.tasks import load_task
 
@@ -68,8 +68,7 @@ def main(argv=None) -> int:
             data = [world.to_policy_space(d) for d in demos[:count]]
             S, A = np.concatenate([d.states for d in data]), np.concatenate([d.actions for d in data])
             bgmm = BGMMPolicy(k, random_state=seed).fit(S, A)
-            calibrated = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor"),
-                                           axes=world.defaults.get("tracker_axes", "isotropic")).fit(S, A)
+            calibrated = kind_tracker(world.stabilizer(), world.defaults).fit(S, A)
             trackers = {"calibrated": calibrated, "fixed": world.stabilizer()}
             auto, predicted = auto_stabilizer(world.planning_model(), bgmm, calibrated, trackers["fixed"], monitor)
             for name in args.trackers.split(","):

@@ -18,7 +18,8 @@ from .problems import Problem, planner_kwargs
 from .query import QueryPlanner, QueryResult
 from .strategies import DEFAULT_STRATEGY, STRATEGIES, QueryContext, QueryStrategy, StrategyResult, make_strategy
 
-__all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES", "STRATEGY_ALIASES", "STABILIZERS", "default_strategy", "auto_stabilizer"]
+__all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES", "STRATEGY_ALIASES", "STABILIZERS", "default_strategy",
+           "auto_stabilizer", "kind_tracker"]
 
 #: Older names of strategies (``active`` was the paper's rule).
 STRATEGY_ALIASES = {"active": "paper"}
@@ -34,7 +35,8 @@ class World(Protocol):
         task: the task description.
         defaults: the task kind's settings: ``n_components`` (BGMM),
             ``q_components``, ``n_draws``, ``qfit_max_iter``, ``extra_starts`` and
-            ``solver_options`` (the planner's, see :func:`planner.problems.planner_kwargs`).
+            ``solver_options`` (the planner's, see :func:`planner.problems.planner_kwargs`); optional
+            ``tracker_anchor`` and ``tracker_axes``, the calibrated tracker's fit (:func:`kind_tracker`).
     """
 
     task: object
@@ -88,6 +90,12 @@ def kind_strategy_options(world, strategy, options: dict | None = None) -> dict:
             and strategy in STRATEGIES and "n_candidates" in inspect.signature(STRATEGIES[strategy]).parameters):
         options["n_candidates"] = count  # the kind's count unless given
     return options
+
+
+def kind_tracker(base, defaults) -> CalibratedTracker:
+    """The (unfitted) :class:`~models.poe.CalibratedTracker` of a task kind around ``base``: its ``defaults``'
+    ``tracker_anchor`` (``None`` when absent) and ``tracker_axes`` (``"isotropic"`` when absent)."""
+    return CalibratedTracker(base, anchor=defaults.get("tracker_anchor"), axes=defaults.get("tracker_axes", "isotropic"))
 
 
 def auto_stabilizer(model, policy, calibrated, fixed, starts) -> tuple[str, dict[str, float]]:
@@ -252,8 +260,6 @@ class ActiveLearner:
             if not self.demonstrations:
                 raise InvalidInputError("demonstrations: need at least one demonstration")
         self._base_tracker = world.stabilizer()
-        self._tracker_anchor = defaults.get("tracker_anchor")  # the kind's CalibratedTracker fit (None: joint)
-        self._tracker_axes = defaults.get("tracker_axes", "isotropic")
         self.tracker = self._base_tracker
         self._fit()
         self._planner: QueryPlanner | None = None
@@ -303,8 +309,7 @@ class ActiveLearner:
         calibrate = getattr(self.model, "calibrated", None)
         if callable(calibrate):  # what the planning model identifies from the demonstrations (its docstring)
             self.model = calibrate(self.demonstrations)
-        calibrated = CalibratedTracker(self._base_tracker, anchor=self._tracker_anchor,
-                                       axes=self._tracker_axes).fit(states, actions)
+        calibrated = kind_tracker(self._base_tracker, self.world.defaults).fit(states, actions)
         choice = "calibrated" if self.stabilizer in ("auto", "calibrated") else "fixed"
         self._monitor_rate = None  # the monitor of this fit, computed once (here with auto, else on first use)
         if self.stabilizer == "auto" and self.model is not None:

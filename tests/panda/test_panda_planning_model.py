@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from models import BGMMPolicy, CalibratedTracker, ProductOfExperts
+from models import BGMMPolicy, ProductOfExperts
 from models.errors import InvalidInputError
+from planner.loop import kind_tracker
 from robot.demonstration import Demonstration
 from robot.panda.batch_collision import BatchCollisionCheck
 from robot.panda.oriented_box import OrientedBox, boxes_overlap
@@ -48,8 +49,7 @@ def policies(worlds, demonstrations):
         demos = [world.to_policy_space(d) for d in demonstrations]
         S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
         policy = BGMMPolicy(world.defaults["n_components"], random_state=0).fit(S, A)
-        tracker = CalibratedTracker(world.stabilizer(), anchor=world.defaults.get("tracker_anchor"),
-                                    axes=world.defaults.get("tracker_axes", "isotropic")).fit(S, A)
+        tracker = kind_tracker(world.stabilizer(), world.defaults).fit(S, A)
         out[space] = ProductOfExperts(policy, tracker)
     return out
 
