@@ -94,8 +94,7 @@ class ArmPlanningModel:
         self.max_speed = np.asarray(panda.velocity_limit, float)
         self.nq = int(panda.nq)
 
-    @staticmethod
-    def servo_gain(demonstrations, dt: float, lower, upper, max_speed) -> float | None:
+    def servo_gain(self, demonstrations) -> float | None:
         r"""``α``: the least-squares ratio of realised to commanded joint displacement in ``demonstrations``.
 
         .. math::
@@ -106,6 +105,7 @@ class ArmPlanningModel:
         commands ``actions (T, 7)`` were applied at) whose target ``q_t + dt ū_t`` lies within
         the joint limits. ``None`` when no period commands any motion.
         """
+        dt, lower, upper, max_speed = self.task.dt, self.lower, self.upper, self.max_speed
         num = den = 0.0
         for demo in demonstrations:
             Q, U = np.asarray(demo.states, dtype=float), np.asarray(demo.actions, dtype=float)
@@ -125,7 +125,7 @@ class ArmPlanningModel:
             InvalidInputError: the identified gain is outside ``(0, 2]`` (the demonstrations do not move
                 the way they command, e.g. states and actions of different robots).
         """
-        gain = self.servo_gain(demonstrations, self.task.dt, self.lower, self.upper, self.max_speed)
+        gain = self.servo_gain(demonstrations)
         if gain is None or gain == self.gain:
             return self
         if not (0 < gain <= 2):
