@@ -68,8 +68,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--until", action="store_true",
                    help="end a run early at the first round whose stopping rule holds (predicted success >= --stop-at)")
     p.add_argument("--stop-at", type=float, default=0.95, help="threshold of the stopping rule (default 0.95)")
-    p.add_argument("--stabilizer", choices=("auto", "calibrated", "fixed"), default="auto",
-                   help="the tracker's covariance: fitted to the demonstrations, the LQR's own, or (auto, default) whichever the planning model predicts to succeed more often")
+    p.add_argument("--stabilizer", choices=("auto", "calibrated", "fixed"), default=None,
+                   help="the tracker's covariance: fitted to the demonstrations, the LQR's own, or (auto) whichever "
+                        "the planning model predicts to succeed more often (default: the task kind's: the Panda's "
+                        "task space calibrated, else auto)")
     p.add_argument("--repeats", type=int, default=1, help="independent seeds per strategy (default 1)")
     p.add_argument("--n-components", type=int, default=None, help="BGMM components (default: per task)")
     p.add_argument("--q-components", type=int, default=None, help="components of q(x) (default: per task)")

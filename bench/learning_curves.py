@@ -124,7 +124,7 @@ def run_one(job: dict) -> list[dict]:
     learner = ActiveLearner(world, strategy="random" if name == "oracle" else base_name, seed=job["seed"],
                             strategy_options=options,
                             evaluate=evaluate, monitor_q=job["monitor_q"], batch=job["batch"],
-                            stabilizer=job.get("stabilizer", "auto"), n_components=job.get("n_components"),
+                            stabilizer=job.get("stabilizer"), n_components=job.get("n_components"),
                             planner_options={"n_jobs": 1})
     oracle = None
     if name == "oracle":
@@ -132,7 +132,7 @@ def run_one(job: dict) -> list[dict]:
         oracle = OracleLearner(learner, evaluator(task, val, "model"), job["oracle_candidates"])
     rows = []
     base = {"layout": job["layout"], "strategy": name, "seed": job["seed"], "evaluator": job["evaluator"],
-            "stabilizer": job.get("stabilizer", "auto"), "n_components": job.get("n_components"),
+            "stabilizer": job.get("stabilizer") or "default", "n_components": job.get("n_components"),
             "held_out_sha": hashlib.sha256(starts.tobytes()).hexdigest()[:16],
             "initial_sha": hashlib.sha256(np.concatenate([d.states for d in learner.demonstrations]).tobytes()).hexdigest()[:16]}
     t0 = time.perf_counter()
@@ -161,7 +161,8 @@ def run_one(job: dict) -> list[dict]:
 
 def _run_key(row: dict) -> tuple:
     """What makes two runs the same: layout, strategy, seed and the settings that change the rows."""
-    return (row["layout"], row["strategy"], row["seed"], row.get("evaluator"), row.get("stabilizer", "auto"),
+    stabilizer = row.get("stabilizer", "auto")  # rows before the kind's default were "auto"
+    return (row["layout"], row["strategy"], row["seed"], row.get("evaluator"), stabilizer or "default",
             row.get("n_components"))
 
 
@@ -327,8 +328,9 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=1)
     p.add_argument("--evaluator", choices=("model", "mujoco"), default="model")
     p.add_argument("--n-components", type=int, default=None, help="BGMM components (default: the task kind's)")
-    p.add_argument("--stabilizer", choices=("auto", "calibrated", "fixed"), default="auto",
-                   help="the tracker's covariance in the executed product of experts (planner.loop.STABILIZERS)")
+    p.add_argument("--stabilizer", choices=("auto", "calibrated", "fixed"), default=None,
+                   help="the tracker's covariance in the executed product of experts (planner.loop.STABILIZERS; "
+                        "default: the task kind's, rows say 'default')")
     p.add_argument("--oracle-candidates", type=int, default=10)
     p.add_argument("--monitor-q", action="store_true", help="fit q every round for every strategy (H2(q) in the rows)")
     p.add_argument("--jobs", type=int, default=2)

@@ -14,6 +14,7 @@ from models.entropy import renyi2
 from models.errors import ActiveBGMMError, InvalidInputError
 from models.poe import CalibratedTracker, LinearTracker, ProductOfExperts
 
+from .parallel import available_cores, check_jobs
 from .problems import Problem, planner_kwargs
 from .query import QueryPlanner, QueryResult
 from .strategies import DEFAULT_STRATEGY, STRATEGIES, QueryContext, QueryStrategy, StrategyResult, make_strategy
@@ -61,7 +62,9 @@ class World(Protocol):
     # optional: ``to_policy_space(demonstration) -> Demonstration``, the demonstration in the
     # coordinates the policy learns in (e.g. the Panda's cup pose), identity when absent;
     # optional: ``planning_model() -> PlanningModel | None``, the task's own model of a
-    # rollout (``planner.strategies.PlanningModel``) for rollout-aware strategies and the monitor
+    # rollout (``planner.strategies.PlanningModel``) for rollout-aware strategies and the monitor;
+    # optional: ``random_starts(rng, n, n_jobs) -> (n, D)``, ``n`` of ``random_start``'s draws at once
+    # (the same starts and the same ``rng`` state after), computed on ``n_jobs`` processes
 
 
 #: The default of a world without a planning model (measured on the Panda, README: the
@@ -175,7 +178,7 @@ class ActiveLearner:
             ``q`` and draws per component (default: ``world.defaults``).
         n_queries: queries the multi-start returns per round.
         batch: demonstrations per round (the strategy's first ``batch`` servable queries).
-        stabilizer: one of :data:`STABILIZERS`.
+        stabilizer: one of :data:`STABILIZERS` (default: ``world.defaults["stabilizer"]``, else ``"auto"``).
         stop_at: the stopping rule's threshold on the monitor.
         monitor_starts: size of the fixed region-prior sample of the monitor (default
             ``world.defaults["monitor_starts"]``, else 200).
@@ -203,7 +206,7 @@ class ActiveLearner:
         n_draws: int | None = None,
         n_queries: int = 3,
         batch: int = 1,
-        stabilizer: str = "auto",
+        stabilizer: str | None = None,
         stop_at: float = 0.95,
         monitor_starts: int | None = None,
         evaluate: Callable | None = None,
@@ -221,11 +224,12 @@ class ActiveLearner:
         self.strategy = make_strategy(strategy, **strategy_options)
         if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
             raise InvalidInputError(f"batch (demonstrations per round) must be an integer >= 1, got {batch!r}")
-        if stabilizer not in STABILIZERS:
-            raise InvalidInputError(f"stabilizer must be one of {STABILIZERS}, got {stabilizer!r}")
         if not (isinstance(stop_at, (int, float)) and 0.0 < stop_at <= 1.0):
             raise InvalidInputError(f"stop_at must be in (0, 1], got {stop_at!r}")
         defaults = world.defaults
+        stabilizer = defaults.get("stabilizer", "auto") if stabilizer is None else stabilizer
+        if stabilizer not in STABILIZERS:
+            raise InvalidInputError(f"stabilizer must be one of {STABILIZERS}, got {stabilizer!r}")
         n_components = defaults["n_components"] if n_components is None else n_components
         q_components = defaults["q_components"] if q_components is None else q_components
         n_draws = defaults["n_draws"] if n_draws is None else n_draws
@@ -234,6 +238,10 @@ class ActiveLearner:
                 raise InvalidInputError(f"{key} must be an integer >= 1, got {value!r}")
         self.world = world
         self.model = world.planning_model() if callable(getattr(world, "planning_model", None)) else None
+        jobs = (planner_options or {}).get("n_jobs")  # the planner's cores (its default: all)
+        self.n_jobs = available_cores() if jobs is None else check_jobs(jobs)
+        if self.n_jobs > 1 and callable(getattr(self.model, "parallel", None)):
+            self.model = self.model.parallel(self.n_jobs)  # the same rollouts, split over the cores
         if self.strategy.needs_model and self.model is None:
             raise InvalidInputError(
                 f"strategy {self.strategy.name!r} needs the task's planning model; task kind "
@@ -251,7 +259,7 @@ class ActiveLearner:
             mrng = np.random.default_rng([self.seed, 11])
             if monitor_starts is None:
                 monitor_starts = defaults.get("monitor_starts", 200)
-            self.monitor = np.array([world.random_start(mrng) for _ in range(int(monitor_starts))])
+            self.monitor = self._random_starts(mrng, int(monitor_starts))
         self.policy = BGMMPolicy(n_components, random_state=self.seed, **(policy_options or {}))
         if demonstrations is None:
             self.demonstrations = [world.demonstrate(s) for s in world.initial_starts()]
@@ -392,6 +400,14 @@ class ActiveLearner:
         self.demonstrations.extend(demonstrations)
         self._fit()
 
+    def _random_starts(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` of the world's random starts from ``rng`` (its optional ``random_starts`` on :attr:`n_jobs`
+        processes, the same starts as ``random_start`` one by one)."""
+        many = getattr(self.world, "random_starts", None)
+        if callable(many):
+            return np.asarray(many(rng, n, self.n_jobs), dtype=float)
+        return np.array([self.world.random_start(rng) for _ in range(n)])
+
     def context(self, result: QueryResult | None) -> QueryContext:
         """What the strategy sees this round (no held-out starts, no simulator, no teacher)."""
         return QueryContext(
@@ -399,7 +415,7 @@ class ActiveLearner:
             rollout_policy=self.poe,
             low=np.asarray(self.planner.low, dtype=float),
             high=np.asarray(self.planner.high, dtype=float),
-            sample=lambda n: np.array([self.world.random_start(self.rng) for _ in range(int(n))]),
+            sample=lambda n: self._random_starts(self.rng, int(n)),
             result=result,
             model=self.model,
             demonstrated=self._data()[0],

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -13,9 +10,10 @@ import casadi as ca
 import numpy as np
 
 from models._validation import as_finite_array
-from models.errors import InvalidInputError, SolverError
+from models.errors import InvalidInputError
 
 from .constraints.base import Constraint
+from .parallel import check_jobs, fork_map
 from .target import Target
 
 __all__ = ["LocalSolution", "MultiStartSolver", "SUCCESS_STATUSES", "IPOPT_QUIET"]
@@ -165,25 +163,10 @@ class MultiStartSolver:
         starts = np.atleast_2d(as_finite_array(starts, "starts"))
         if starts.shape[1] != self.target.dim:
             raise InvalidInputError(f"starts must have {self.target.dim} columns, got shape {starts.shape}")
-        if not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
-            raise InvalidInputError(f"n_jobs must be an integer >= 1, got {n_jobs!r}")
+        n_jobs = check_jobs(n_jobs)
         p = self.target.parameters() if p is None else np.asarray(p, dtype=float)
         x0s = [np.clip(s, self.low, self.high) for s in starts]
-        n_jobs = min(int(n_jobs), len(x0s))
-        if n_jobs > 1 and "fork" in multiprocessing.get_all_start_methods():
-            global _FORKED_SOLVER
-            _FORKED_SOLVER = self
-            try:
-                with ProcessPoolExecutor(n_jobs, mp_context=multiprocessing.get_context("fork")) as pool:
-                    return list(pool.map(_solve_in_worker, x0s, [p] * len(x0s)))
-            except BrokenProcessPool as exc:
-                raise SolverError(
-                    f"an IPOPT worker process died while solving the {len(x0s)} starts "
-                    f"(n_jobs={n_jobs}); rerun with n_jobs=1 to see the failing start"
-                ) from exc
-            finally:
-                _FORKED_SOLVER = None
-        return [self._solve_one(x0, p) for x0 in x0s]
+        return fork_map(lambda x0: self._solve_one(x0, p), x0s, n_jobs, what="IPOPT starts")
 
     def _violation(self, g: np.ndarray, slack: float) -> np.ndarray:
         """Per row: the change of ``g`` that puts it ``slack`` inside its bounds (0 where it is)."""
@@ -244,12 +227,3 @@ class MultiStartSolver:
             seed=seed,
             repair_steps=steps,
         )
-
-
-#: The solver a forked worker runs (set in the parent just before the fork).
-_FORKED_SOLVER: MultiStartSolver | None = None
-
-
-def _solve_in_worker(x0: np.ndarray, p: np.ndarray) -> LocalSolution:
-    assert _FORKED_SOLVER is not None
-    return _FORKED_SOLVER._solve_one(x0, p)

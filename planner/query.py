@@ -7,7 +7,6 @@ after every refit) or the one-shot :func:`plan_queries`.
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -20,6 +19,7 @@ from models.mixtures import GaussianMixture
 
 from .constraints.base import Constraint
 from .multistart import LocalSolution, MultiStartSolver
+from .parallel import available_cores
 from .qfit import QFitResult, ReverseKLFit
 from .target import Target
 from .terms.base import Term
@@ -176,7 +176,7 @@ class QueryPlanner:
         if self.low.ndim != 1 or self.low.shape != self.high.shape or np.any(self.high <= self.low):
             raise InvalidInputError("low and high must be 1-D of the same length with high > low")
         if n_jobs is None:
-            n_jobs = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+            n_jobs = available_cores()
         if not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
             raise InvalidInputError(f"n_jobs must be an integer >= 1 or None, got {n_jobs!r}")
         self.n_jobs = int(n_jobs)

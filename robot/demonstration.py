@@ -128,6 +128,21 @@ class Outcomes:
         """``(N,)`` mask of the predicted successes."""
         return self.verdicts == 0
 
+    @staticmethod
+    def concatenate(parts) -> Outcomes:
+        """The outcomes of ``parts`` (batches of one model, same ``names``) as one, rows in order."""
+        parts = list(parts)
+        if not parts or any(p.names != parts[0].names for p in parts):
+            raise InvalidInputError("Outcomes.concatenate: needs one or more batches with the same verdict names")
+
+        def joined(name):
+            values = [getattr(p, name) for p in parts]
+            return None if any(v is None for v in values) else tuple(x for v in values for x in v)
+
+        return Outcomes(np.concatenate([p.starts for p in parts]), np.concatenate([p.verdicts for p in parts]),
+                        np.concatenate([p.steps for p in parts]), parts[0].names, joined("paths"),
+                        joined("configurations"))
+
     def reasons(self) -> list[str]:
         """The verdict of each start by name (``""`` for a success, as in :class:`Rollout`)."""
         return ["" if v == 0 else self.names[v] for v in self.verdicts]

@@ -92,5 +92,5 @@ def test_first_seed_runs_the_same_seeds_a_whole_run_would(tmp_path):
                     "--rounds", "1", "--held-out", "20", "--jobs", "1", "--out", str(out)]) == 0
     rows = json.loads(out.with_suffix(".json").read_text())["rows"]
     assert {r["seed"] for r in rows} == {1}
-    alone = lc.run_one(_job(tmp_path, "random", 1, rounds=1) | {"stabilizer": "auto", "n_components": None})
+    alone = lc.run_one(_job(tmp_path, "random", 1, rounds=1) | {"stabilizer": None, "n_components": None})
     assert _strip(rows) == _strip(alone)

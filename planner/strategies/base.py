@@ -21,7 +21,9 @@ class PlanningModel(Protocol):
     array of visited states per start); see ``robot.point2d.planning_model``.
     Optional: ``calibrated(demonstrations) -> PlanningModel``, the model with what it
     identifies from the demonstrations the learner holds (the loop calls it at every
-    refit; e.g. the Panda's servo gain, ``robot.panda.planning_model``).
+    refit; e.g. the Panda's servo gain, ``robot.panda.planning_model``);
+    ``parallel(n_jobs) -> PlanningModel``, the same model with its rollouts split over
+    ``n_jobs`` processes and the same outcomes (the loop asks for its ``n_jobs``).
     """
 
     def simulate(self, policy, starts: np.ndarray, *, record: bool = False): ...

@@ -113,16 +113,18 @@ class ClearanceBarrier:
         """
         q = np.asarray(q, dtype=float).reshape(1, self.nq)
         near = np.flatnonzero(self.check.candidates(*self.check.poses(q), inflate=self.influence)[0])
-        return self._constraints(q[0], near)
+        _, pairs, G, h = self._constraints(q, [near])
+        return pairs, G, h
 
-    def _constraints(self, q: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if len(near) == 0:
-            return near, np.zeros((0, self.nq)), np.zeros(0)
-        d, G = self.world.pair_distances_and_jacobian(q, near)
+    def _constraints(self, Q: np.ndarray, near: list) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(row, pairs, G, h)`` of the rows of ``Q`` ``(N, 7)``, each with its candidate pairs ``near[i]``: the
+        pairs within the influence distance with a defined gradient, row by row (``row``: their row of ``Q``)."""
+        row, d, G = self.world.batch_pair_distances_and_jacobian(Q, near)
+        pairs = np.concatenate(near).astype(int) if len(row) else np.zeros(0, dtype=int)
         keep = (d < self.influence) & np.any(G != 0, axis=1)
-        d, G = d[keep], G[keep]
+        d = d[keep]
         h = -self.rate * (d - self.safety) / (self.influence - self.safety)
-        return near[keep], G, h
+        return row[keep], pairs[keep], G[keep], h
 
     def filter(self, Q, U, J=None) -> np.ndarray:
         """``(N, 7)`` admissible commands nearest to ``U`` ``(N, 7)`` at ``Q`` ``(N, 7)`` (the module's QP).
@@ -141,14 +143,19 @@ class ClearanceBarrier:
         if len(Q) == 0 or not np.all(np.isfinite(U)):
             return out
         near = self.check.candidates(*self.check.poses(Q), inflate=self.influence)
-        for i in np.flatnonzero(near.any(axis=1)):
-            _, G, h = self._constraints(Q[i], np.flatnonzero(near[i]))
-            if len(h) == 0 or np.all(G @ U[i] >= h):
+        rows = np.flatnonzero(near.any(axis=1))
+        if len(rows) == 0:
+            return out
+        row, _, G, h = self._constraints(Q[rows], [np.flatnonzero(near[i]) for i in rows])
+        bounds = np.searchsorted(row, np.arange(len(rows) + 1))  # each row's block of the kept pairs
+        for r, i in enumerate(rows):
+            a, b = bounds[r], bounds[r + 1]
+            if a == b or np.all(G[a:b] @ U[i] >= h[a:b]):
                 continue
             H = self.null_weight * np.eye(self.nq)
             if J is not None:
                 H += J[i].T @ J[i]
-            out[i] = self.solve(U[i], H, G, h)
+            out[i] = self.solve(U[i], H, G[a:b], h[a:b])
         return out
 
     def solve(self, u: np.ndarray, H: np.ndarray, G: np.ndarray, h: np.ndarray) -> np.ndarray:

@@ -288,13 +288,49 @@ class CollisionWorld:
         return self._distances_and_jacobian(q, pairs)
 
     def _distances_and_jacobian(self, q: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        _, d, J = self.batch_pair_distances_and_jacobian(q[None], [np.asarray(pairs, dtype=int)])
+        return d, J
+
+    def _rows_times_jacobian(self, rows: np.ndarray, J: list, counts: np.ndarray) -> np.ndarray:
+        """``(M, 7)``: each configuration's block of ``rows`` ``(M, 6)`` times its Jacobian ``J[i]`` ``(6, 7)``,
+        one matrix product per configuration (the same product, and so the same rounding, as one call)."""
+        out = np.empty((len(rows), self.panda.model.nv))
+        r = 0
+        for i, c in enumerate(counts):
+            if c:
+                out[r : r + c] = rows[r : r + c] @ J[i]
+                r += c
+        return out
+
+    def batch_pair_distances_and_jacobian(self, Q: np.ndarray, pairs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`pair_distances_and_jacobian` of many configurations at once, each with its own pairs.
+
+        Args:
+            Q: ``(N, 7)`` finite configurations (not checked: the callers' own arrays).
+            pairs: per row of ``Q``, its pair indices (validated by the callers).
+
+        Returns:
+            ``(row (M,), d (M,), J (M, 7))``: every asked (configuration, pair), row by row in the order
+            asked, with the configuration's row index. FCL's distances are one call per pair; the
+            normals and Jacobian rows are computed once for the whole batch.
+        """
         model, data = self.panda.model, self._data
-        pin.computeJointJacobians(model, data, q)  # also runs forward kinematics
-        self._place({i for k in pairs for i in self._pair_bodies[k]})  # only the bodies these pairs touch
-        m = len(pairs)
+        counts = np.array([len(p) for p in pairs], dtype=int)
+        m = int(counts.sum())
+        row = np.repeat(np.arange(len(pairs)), counts)
+        flat = np.concatenate(pairs).astype(int) if m else np.zeros(0, dtype=int)
         d, pa, pb = np.empty(m), np.empty((m, 3)), np.empty((m, 3))
-        for r, k in enumerate(pairs):
-            d[r], pa[r], pb[r] = self._distance(*self._pairs[k])
+        J: list = [None] * len(pairs)  # per configuration, its world-aligned joint Jacobians (pinocchio's array)
+        r = 0
+        for i, (q, p) in enumerate(zip(Q, pairs)):
+            if len(p) == 0:
+                continue
+            pin.computeJointJacobians(model, data, q)  # also runs forward kinematics
+            self._place({i for k in p for i in self._pair_bodies[k]})  # only the bodies these pairs touch
+            J[i] = data.J.copy(order="F")  # data.J is a view of pinocchio's own matrix (column-major)
+            for k in p:
+                d[r], pa[r], pb[r] = self._distance(*self._pairs[k])
+                r += 1
         diff = pa - pb
         norm = np.sqrt(np.add.reduce(diff * diff, axis=1))  # np.linalg.norm(diff, axis=1), without its dispatch
         defined = norm >= 1e-12
@@ -307,17 +343,16 @@ class CollisionWorld:
         # world-aligned Jacobian of joint j. In pinocchio's WORLD convention (linear part
         # at the world origin, data.J after computeJointJacobians) the same row is
         # [n, p × n]ᵀ data.J restricted to the columns of j's support (zero for the world, j = 0).
-        # The small arrays are filled in place: at 1–4 pairs numpy's per-call overhead (hstack,
-        # column_stack) was most of the call (230 µs for one pair, of which FCL and pinocchio 25 µs).
-        J = data.J
-        ja, jb = self._pair_joints[0][pairs], self._pair_joints[1][pairs]
+        # The arrays are filled in place and the products taken for the whole batch: per call, numpy's
+        # overhead on 1–4 pairs (hstack, column_stack, then the small products) was most of the time.
+        ja, jb = self._pair_joints[0][flat], self._pair_joints[1][flat]
         rows = np.empty((m, 6))
         rows[:, :3] = n
         _cross_into(pa, n, rows[:, 3:])
-        rows_a = rows @ J
+        rows_a = self._rows_times_jacobian(rows, J, counts)
         _cross_into(pb, n, rows[:, 3:])
-        rows_b = rows @ J
-        return d, rows_a * self._support_mask[ja] - rows_b * self._support_mask[jb]
+        rows_b = self._rows_times_jacobian(rows, J, counts)
+        return row, d, rows_a * self._support_mask[ja] - rows_b * self._support_mask[jb]
 
     def min_distance(self, q: np.ndarray) -> float:
         """Smallest signed distance over all pairs (m)."""

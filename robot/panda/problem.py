@@ -44,11 +44,16 @@ __all__ = ["DEFAULTS", "panda_problem"]
 #: The joint-space policy's truncation: 20. The capacity study above is of the task space; in joint
 #: space 40 components put the planning model's verdict agreement with MuJoCo at 88 % of the 100 pinned
 #: starts (20: 92 %; most of the difference a collision predicted where MuJoCo's arm tilts first).
+#: ``stabilizer``: ``"calibrated"``. ``auto`` (the tracker the planning model predicts to succeed more often)
+#: chose the calibrated tracker in all 240 task-space rounds of random, visits and rollout_uncertainty with
+#: these defaults (README "Learning curves with both fixes"), and its second 40 rollouts, of the fixed tracker,
+#: were the largest part of the refit (~5 s a round); the joint space keeps ``auto`` (the fixed tracker won
+#: 16 of its 320 rounds).
 JOINT_COMPONENTS = 20
 DEFAULTS = {"n_components": 40, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
             "solver_options": {"tol": 1e-6, "max_iter": 100},
             "strategy": "visits", "monitor_starts": 40, "n_candidates": 40, "tracker_anchor": "floor",
-            "tracker_axes": "per-axis"}
+            "tracker_axes": "per-axis", "stabilizer": "calibrated"}
 
 
 def panda_problem(task, policy, beta: float = 1.0, limit_sigma: float = 0.05, upright_sigma: float | None = None,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from models.errors import InfeasibleError
+from planner.parallel import check_jobs, fork_map
 
 from .kinematics import solve_cup_ik, symbolic_fk
 from .model import HAND_FRAME, load_panda
@@ -51,8 +52,12 @@ class UprightStartSolver:
 
     def solve(self, position, yaw: float, rng: np.random.Generator) -> np.ndarray | None:
         """The start for the cup at ``position`` with heading ``yaw``, or ``None`` (unreachable or infeasible)."""
+        return self.solve_from(position, yaw, rng.normal(0.0, 0.05, self.initial.shape[1]))
+
+    def solve_from(self, position, yaw: float, noise: np.ndarray) -> np.ndarray | None:
+        """:meth:`solve` with its initial-guess noise given: a pure function of its arguments."""
         near = int(np.argmin(np.linalg.norm(self.initial_cups - position, axis=1)))
-        q0 = self.initial[near] + rng.normal(0.0, 0.05, self.initial.shape[1])
+        q0 = self.initial[near] + noise
         res = solve_cup_ik(self.fk, position, q0, self.lower, self.upper, yaw=float(yaw), max_tilt=START_TILT)
         if not res.success or self.feasibility(res.q) < START_MARGIN:
             return None
@@ -84,8 +89,17 @@ class RegionStartSampler:
 
     def propose(self, rng: np.random.Generator) -> np.ndarray | None:
         """One draw: a feasible start, or ``None`` when this pose is not reachable."""
+        return self._solve(self._draw(rng))
+
+    def _draw(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """The random part of a draw: the cup pose and the IK's initial-guess noise."""
         pose = self.region.sample(1, rng)[0]
-        q = self.solver.solve(pose[:3], pose[3], rng)
+        return pose, rng.normal(0.0, 0.05, self.solver.initial.shape[1])
+
+    def _solve(self, draw: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+        """The deterministic part of a draw: its start, or ``None``."""
+        pose, noise = draw
+        q = self.solver.solve_from(pose[:3], pose[3], noise)
         if q is None or not self.region.contains(self.features(q[None]), tol=1e-3)[0]:
             return None
         return q
@@ -100,6 +114,43 @@ class RegionStartSampler:
             q = self.propose(rng)
             if q is not None and (accept is None or accept(q)):
                 return q
-        raise InfeasibleError(
+        raise self._exhausted(max_draws)
+
+    def _exhausted(self, max_draws: int) -> InfeasibleError:
+        return InfeasibleError(
             f"task {self.task.name!r}: no feasible upright start with its cup pose in the region of "
             f"interest in {max_draws} draws; is the region reachable and free of obstacles?")
+
+    def draws(self, rng: np.random.Generator, n: int, n_jobs: int = 1, max_draws: int = 500) -> np.ndarray:
+        """``(n, 7)``: the starts of ``[self.sample(rng, max_draws) for _ in range(n)]``, and ``rng`` left in the
+        same state, with the draws' IK solved on ``n_jobs`` processes (:func:`planner.parallel.fork_map`).
+
+        The random numbers of a draw do not depend on whether it succeeds, so the draws are taken
+        from ``rng`` in order, solved in chunks, and the first ``n`` successes kept; ``rng`` is put back
+        to its state after the last draw used (the chunk's later draws are discarded).
+
+        Raises:
+            InfeasibleError: as :meth:`sample`.
+        """
+        n, n_jobs = int(n), check_jobs(n_jobs)
+        out: list[np.ndarray] = []
+        tries = total = 0
+        while len(out) < n:
+            rate = len(out) / total if total and out else 0.5  # the acceptance so far sizes the next chunk
+            size = max(n_jobs, int(np.ceil(1.2 * (n - len(out)) / max(rate, 0.1))))
+            drawn, states = [], []
+            for _ in range(size):
+                drawn.append(self._draw(rng))
+                states.append(rng.bit_generator.state)
+            for q, state in zip(fork_map(self._solve, drawn, n_jobs, what="region start draws"), states):
+                tries, total = tries + 1, total + 1
+                if q is not None:
+                    out.append(q)
+                    tries = 0
+                    if len(out) == n:
+                        rng.bit_generator.state = state
+                        break
+                elif tries >= max_draws:
+                    raise self._exhausted(max_draws)
+        return np.array(out).reshape(n, -1)
+

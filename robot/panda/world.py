@@ -79,7 +79,7 @@ class PandaWorld:
 
     Attributes:
         defaults: the kind's BGMM and planner settings (:data:`robot.panda.problem.DEFAULTS`; a joint-space
-            policy keeps :data:`~robot.panda.problem.JOINT_COMPONENTS` and the isotropic tracker).
+            policy keeps :data:`~robot.panda.problem.JOINT_COMPONENTS`, the isotropic tracker and the ``auto`` stabilizer).
         barrier: the :class:`~robot.panda.clearance_barrier.ClearanceBarrier` of :meth:`executable`, or ``None``.
     """
 
@@ -95,7 +95,8 @@ class PandaWorld:
         self.features = CupFeatures(self.panda, task.cup.placement)
         self.policy_space = task.policy_space
         if self.policy_space == "joint":
-            self.defaults = {**DEFAULTS, "n_components": JOINT_COMPONENTS, "tracker_axes": "isotropic"}
+            self.defaults = {**DEFAULTS, "n_components": JOINT_COMPONENTS, "tracker_axes": "isotropic",
+                             "stabilizer": "auto"}
         self._kinematic_model: ArmPlanningModel | None = None
         self.barrier = ClearanceBarrier.for_task(task, self.collision) if barrier else None
         self.sampler = (RegionStartSampler(task, self.feasibility_margin, self.features)
@@ -197,6 +198,13 @@ class PandaWorld:
         if self.sampler is not None:
             return self.sampler.sample(rng)
         return self.uniform_start(rng)
+
+    def random_starts(self, rng: np.random.Generator, n: int, n_jobs: int = 1) -> np.ndarray:
+        """``(n, 7)``: ``[self.random_start(rng) for _ in range(n)]`` and ``rng`` in the same state after; a
+        region of interest's draws are solved on ``n_jobs`` processes (:meth:`RegionStartSampler.draws`)."""
+        if self.sampler is not None:
+            return self.sampler.draws(rng, n, n_jobs)
+        return np.array([self.uniform_start(rng) for _ in range(int(n))]).reshape(int(n), 7)
 
     def uniform_start(self, rng: np.random.Generator) -> np.ndarray:
         """A start uniform on the feasible part of the whole query region (joint space), by rejection."""

@@ -31,7 +31,8 @@ def session_parser() -> argparse.ArgumentParser:
     c.add_argument("--q-components", type=int, default=None)
     c.add_argument("--beta", type=float, default=1.0)
     c.add_argument("--prune-dof", type=float, default=0.5)
-    c.add_argument("--stabilizer", choices=("auto", "calibrated", "fixed"), default="auto")
+    c.add_argument("--stabilizer", choices=("auto", "calibrated", "fixed"), default=None,
+                   help="default: the task kind's (the Panda's task space calibrated, else auto)")
     c.add_argument("--stop-at", type=float, default=0.95)
     c.add_argument("--tolerance", type=float, default=0.02,
                    help="how far a recorded state may lie outside the region or inside an obstacle (default 0.02)")

@@ -48,7 +48,8 @@ class SessionSettings:
         q_components: components of ``q(x)``, 1..64 (``None``: the kind's default).
         n_queries: queries of the multi-start per round, 1..100.
         batch: demonstrations per round of a simulated run, 1..100.
-        stabilizer: ``auto`` (default), ``calibrated`` or ``fixed`` (:data:`planner.loop.STABILIZERS`).
+        stabilizer: ``auto``, ``calibrated`` or ``fixed`` (:data:`planner.loop.STABILIZERS`; ``None``: the task
+            kind's default).
         stop_at: the stopping rule's threshold on the monitor, in ``(0, 1]``.
         beta: weight of the region prior, in ``(0, 1e6]``.
         prune_dof: the BGMM's pruning threshold, in ``[0, 1e6]``.
@@ -61,7 +62,7 @@ class SessionSettings:
     q_components: int | None = None
     n_queries: int = 3
     batch: int = 1
-    stabilizer: str = "auto"
+    stabilizer: str | None = None
     stop_at: float = 0.95
     beta: float = 1.0
     prune_dof: float = 0.5
@@ -84,7 +85,7 @@ class SessionSettings:
             set_(self, "q_components", check_int("q_components", self.q_components, 1, 64))
         set_(self, "n_queries", check_int("n_queries", self.n_queries, 1, 100))
         set_(self, "batch", check_int("batch", self.batch, 1, 100))
-        if self.stabilizer not in STABILIZERS:
+        if self.stabilizer is not None and self.stabilizer not in STABILIZERS:
             raise InvalidInputError(f"stabilizer must be one of {', '.join(STABILIZERS)}, got {self.stabilizer!r}")
         set_(self, "stop_at", check_float("stop_at", self.stop_at, 0.0, 1.0, open_lo=True))
         set_(self, "beta", check_float("beta", self.beta, 0.0, 1e6, open_lo=True))

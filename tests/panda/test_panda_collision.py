@@ -201,3 +201,18 @@ def test_pair_subsets_equal_the_full_rows(world, panda):
             ds, Js = world.pair_distances_and_jacobian(q, pairs)
             np.testing.assert_array_equal(ds, d[pairs])
             np.testing.assert_allclose(Js, J[pairs], rtol=1e-12, atol=1e-15)
+
+
+def test_batched_pairs_equal_one_configuration_at_a_time(world, panda):
+    """``batch_pair_distances_and_jacobian``: many configurations, each with its own pairs (some none), equal
+    ``pair_distances_and_jacobian`` called for each, bitwise (the rollouts' barrier relies on it; each
+    configuration's Jacobian must be its own, not the last one computed)."""
+    rng = np.random.default_rng(4)
+    Q = np.array(_separated_configurations(world, panda, 5, 0.01, seed=11))
+    pairs = [rng.choice(world.n_pairs, size=k, replace=False) for k in (3, 0, 1, 5, 2)]
+    row, d, J = world.batch_pair_distances_and_jacobian(Q, pairs)
+    np.testing.assert_array_equal(row, np.repeat(np.arange(5), [3, 0, 1, 5, 2]))
+    for i, (q, p) in enumerate(zip(Q, pairs)):
+        ds, Js = world.pair_distances_and_jacobian(q, p)
+        np.testing.assert_array_equal(d[row == i], ds)
+        np.testing.assert_array_equal(J[row == i], Js)

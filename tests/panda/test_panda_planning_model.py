@@ -322,11 +322,47 @@ def test_rollout_strategies_run_on_the_panda_with_its_planning_model(worlds, dem
     assert learner.model.gain == world.kinematic_model().calibrated(demonstrations).gain < 1.0
     # the cup twist's mixed units: one tracker variance per axis (joint space: one for all)
     assert world.defaults["tracker_axes"] == "per-axis"
-    assert learner.stabilizer_used == "fixed" or learner.tracker.slope_.shape == (4,)
+    assert learner.tracker.slope_.shape == (4,)
     assert worlds["joint"].defaults["tracker_axes"] == "isotropic"
+    # the task space's measured stabilizer is the calibrated tracker (auto never chose the fixed one there);
+    # the joint space keeps auto
+    assert learner.stabilizer == learner.stabilizer_used == "calibrated"
+    assert worlds["joint"].defaults["stabilizer"] == "auto"
+    # the loop's cores (planner_options n_jobs, default all) split the model's rollouts
+    assert learner.model.n_jobs == learner.n_jobs
     learner.strategy = make_strategy(name, n_candidates=12)  # the test's budget (a region start is ~0.19 s of IK)
     assert 0.0 <= learner.predicted_success() <= 1.0 and learner.stabilizer_used in ("calibrated", "fixed")
     _, res = learner.propose(2)
     assert len(res.queries) >= 2 and 0.0 <= res.info["predicted_success"] <= 1.0
     for q in res.queries:
         assert world.feasibility_margin(q) >= 0.0
+
+
+def test_rollouts_split_over_processes_equal_one_process(models, policies, starts):
+    """``parallel(2)`` forks two workers over halves of the starts: the same verdicts and lengths, and the
+    same paths to rounding (a batch's matrix products round by its size: ~1e-16 here)."""
+    model = models["task"]
+    one = model.simulate(policies["task"], starts[:9], record=True)
+    two = model.parallel(2).simulate(policies["task"], starts[:9], record=True)
+    assert model.parallel(2).gain == model.gain and model.n_jobs == 1
+    np.testing.assert_array_equal(two.verdicts, one.verdicts)
+    np.testing.assert_array_equal(two.steps, one.steps)
+    np.testing.assert_array_equal(two.starts, one.starts)
+    for a, b in zip(two.paths, one.paths, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    for a, b in zip(two.configurations, one.configurations, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    with pytest.raises(InvalidInputError, match="n_jobs"):
+        model.parallel(0)
+
+
+def test_region_draws_on_processes_equal_one_by_one(worlds):
+    """``random_starts(rng, n, n_jobs=2)``: the starts of ``random_start`` called n times, and the generator
+    left where those calls leave it (so the draws after are the same too)."""
+    world = worlds["task"]
+    one, two = np.random.default_rng(3), np.random.default_rng(3)
+    expected = np.array([world.random_start(one) for _ in range(5)])
+    got = world.random_starts(two, 5, n_jobs=2)
+    np.testing.assert_array_equal(got, expected)
+    assert two.bit_generator.state == one.bit_generator.state
+    np.testing.assert_array_equal(world.random_starts(two, 1), [world.random_start(one)])
