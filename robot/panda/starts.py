@@ -136,8 +136,10 @@ class RegionStartSampler:
         out: list[np.ndarray] = []
         tries = total = 0
         while len(out) < n:
-            rate = len(out) / total if total and out else 0.5  # the acceptance so far sizes the next chunk
-            size = max(n_jobs, int(np.ceil(1.2 * (n - len(out)) / max(rate, 0.1))))
+            # one draw at a time on one process; else as many as the acceptance so far says are needed (all
+            # needed ones at first), at least one per process: the draws solved beyond the n-th success are wasted
+            rate = len(out) / total if total else 1.0
+            size = 1 if n_jobs == 1 else max(n_jobs, int(np.ceil((n - len(out)) / max(rate, 0.1))))
             drawn, states = [], []
             for _ in range(size):
                 drawn.append(self._draw(rng))
