@@ -45,10 +45,10 @@ __all__ = ["DEFAULTS", "panda_problem"]
 #: space 40 components put the planning model's verdict agreement with MuJoCo at 88 % of the 100 pinned
 #: starts (20: 92 %; most of the difference a collision predicted where MuJoCo's arm tilts first).
 #: ``stabilizer``: ``"calibrated"``. ``auto`` (the tracker the planning model predicts to succeed more often)
-#: chose the calibrated tracker in all 240 task-space rounds of random, visits and rollout_uncertainty with
-#: these defaults (README "Learning curves with both fixes"), and its second 40 rollouts, of the fixed tracker,
-#: were the largest part of the refit (~5 s a round); the joint space keeps ``auto`` (the fixed tracker won
-#: 16 of its 320 rounds).
+#: chose the calibrated tracker in 318 of the 320 task-space rounds with these defaults (all 240 of random,
+#: visits and rollout_uncertainty, 78 of 80 of paper; README "Learning curves with both fixes"), and its second
+#: 40 rollouts, of the fixed tracker, were the largest part of the refit (~5 s a round); the joint space keeps
+#: ``auto`` (the fixed tracker won 16 of its 320 rounds in session 6).
 JOINT_COMPONENTS = 20
 DEFAULTS = {"n_components": 40, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
             "solver_options": {"tol": 1e-6, "max_iter": 100},
