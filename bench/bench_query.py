@@ -363,6 +363,8 @@ def main(argv=None) -> int:
     ap.add_argument("--strategies", default="",
                     help="also time these strategies' queries (comma-separated, e.g. visits,random) on the initial "
                          "model against the loop's warm paper plan (q fit + multi-start), medians of --repeats")
+    ap.add_argument("--strategy-jobs", default="1",
+                    help="the learner's n_jobs for --strategies, comma-separated: one table each (default 1)")
     args = ap.parse_args(argv)
     repeats = args.repeats or (3 if args.task == "reach2d" else 1)
 
@@ -374,17 +376,19 @@ def main(argv=None) -> int:
     runs = [one_repeat(task, world, demos, args) for _ in range(repeats)]
     report(task, args, runs, demo_seconds, len(demos))
     if args.strategies:
-        strategy_table(world, [n.strip() for n in args.strategies.split(",") if n.strip()], max(repeats, 3))
+        for jobs in (int(j) for j in args.strategy_jobs.split(",") if j.strip()):
+            strategy_table(world, [n.strip() for n in args.strategies.split(",") if n.strip()], max(repeats, 3), jobs)
     return 0
 
 
-def strategy_table(world, names: list[str], repeats: int) -> None:
+def strategy_table(world, names: list[str], repeats: int, jobs: int = 1) -> None:
     """Median seconds of each strategy's ``query`` (k = 1) on the loop's initial model, against the warm
-    paper plan of the same learner (the plan of the first round is the cold one and is left out)."""
+    paper plan of the same learner (the plan of the first round is the cold one and is left out), both
+    with the learner's ``n_jobs = jobs`` (the multistart's processes; the planning model's rollouts)."""
     from planner.loop import ActiveLearner, kind_strategy_options
     from planner.strategies import make_strategy
 
-    learner = ActiveLearner(world, strategy="paper", seed=0, monitor_q=False, planner_options={"n_jobs": 1})
+    learner = ActiveLearner(world, strategy="paper", seed=0, monitor_q=False, planner_options={"n_jobs": jobs})
     learner.plan()  # cold: builds and warms the q fit
     plan = []
     for _ in range(repeats):
@@ -392,7 +396,8 @@ def strategy_table(world, names: list[str], repeats: int) -> None:
         learner.plan()
         plan.append(time.perf_counter() - t)
     base = float(np.median(plan))
-    print(f"\n| strategy query (initial model, k = 1) | median s | range | × warm paper plan ({base:.3f} s) |")
+    print(f"\n| strategy query (initial model, k = 1, n_jobs = {jobs}) | median s | range | × warm paper plan "
+          f"({base:.3f} s) |")
     print("|---|---|---|---|")
     for name in names:
         strategy, times = make_strategy(name, **kind_strategy_options(world, name)), []

@@ -3,6 +3,7 @@ demonstrations, rollouts, predicted outcomes."""
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -10,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from models.errors import InvalidInputError
+from planner.parallel import check_jobs, chunks, fork_map
 
 __all__ = ["Demonstration", "Outcomes", "Rollout", "RolloutBatch"]
 
@@ -146,6 +148,38 @@ class Outcomes:
     def reasons(self) -> list[str]:
         """The verdict of each start by name (``""`` for a success, as in :class:`Rollout`)."""
         return ["" if v == 0 else self.names[v] for v in self.verdicts]
+
+
+class SplitRollouts:
+    """What a batched planning model adds to split its rollouts over processes (the Panda's model).
+
+    The model's ``_simulate(policy, starts, record, max_time)`` rolls a batch out in this
+    process; :meth:`_rollouts` calls it on ``n_jobs`` contiguous parts of the starts in forked
+    processes (:func:`planner.parallel.fork_map`) and joins their :class:`Outcomes` in order.
+    The rollouts are independent, so the verdicts and lengths are those of one process and the
+    paths equal to rounding (a batch's matrix products round by the batch's size, ~1e-16).
+
+    It pays where a rollout step's cost grows with the batch (the Panda: FCL calls and IK per row;
+    2 processes: 1.5-1.7x on its monitor and candidates, README "The round in session 8"), not where
+    numpy's per-step overhead dominates (the 2D model: 500 rollouts 1.35 s on two processes against
+    1.30 s on one, measured and not adopted).
+    """
+
+    n_jobs: int = 1
+
+    def parallel(self, n_jobs: int):
+        """This model with its rollouts split over ``n_jobs`` processes (the same outcomes, to rounding)."""
+        model = copy.copy(self)
+        model.n_jobs = check_jobs(n_jobs)
+        return model
+
+    def _rollouts(self, policy, starts, record: bool, max_time) -> Outcomes:
+        if self.n_jobs > 1 and np.ndim(starts) == 2 and len(starts) > 1:
+            S = np.asarray(starts, dtype=float)
+            parts = fork_map(lambda rows: self._simulate(policy, S[rows], record, max_time),
+                             chunks(len(S), self.n_jobs), self.n_jobs, what="rollout batches")
+            return Outcomes.concatenate(parts)
+        return self._simulate(policy, starts, record, max_time)
 
 
 class RolloutBatch:

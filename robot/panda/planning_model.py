@@ -46,8 +46,8 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from models.errors import InvalidInputError
-from planner.parallel import check_jobs, chunks, fork_map
-from robot.demonstration import Outcomes, RolloutBatch
+from planner.parallel import check_jobs
+from robot.demonstration import Outcomes, RolloutBatch, SplitRollouts
 
 from .batch_collision import BatchCollisionCheck
 from .collision import CollisionWorld
@@ -63,7 +63,7 @@ __all__ = ["VERDICTS", "ArmPlanningModel"]
 VERDICTS = ("success", *REASONS)
 
 
-class ArmPlanningModel:
+class ArmPlanningModel(SplitRollouts):
     """Batched kinematic rollouts of a policy on a :class:`~robot.tasks.panda.PandaTask`.
 
     Args:
@@ -74,9 +74,8 @@ class ArmPlanningModel:
         state: maps ``(n, 7)`` configurations to the policy's states, for
             :attr:`Outcomes.paths` (default: the configurations, joint space).
         gain: the servo gain ``α`` (the module docstring), in ``(0, 2]``; 1 is the kinematic model.
-        n_jobs: processes :meth:`simulate` splits its starts over (:func:`planner.parallel.fork_map`; the
-            rollouts are independent, so the outcomes are those of one process, the paths to rounding:
-            a batch's matrix products round by the batch's size, ~1e-16).
+        n_jobs: processes :meth:`simulate` splits its starts over
+            (:class:`~robot.demonstration.SplitRollouts`: the same outcomes, to rounding).
     """
 
     def __init__(self, task: PandaTask, collision: CollisionWorld, *,
@@ -141,11 +140,6 @@ class ArmPlanningModel:
         model.gain = float(gain)
         return model
 
-    def parallel(self, n_jobs: int) -> ArmPlanningModel:
-        """This model with :meth:`simulate` split over ``n_jobs`` processes (the same outcomes, to rounding)."""
-        model = copy.copy(self)
-        model.n_jobs = check_jobs(n_jobs)
-        return model
 
     def _cup_error(self, p: np.ndarray) -> np.ndarray:
         """``(n,)`` distance of the cup centre to the target, from body positions ``p (n, B, 3)``."""
@@ -168,12 +162,7 @@ class ArmPlanningModel:
             InvalidInputError: ``starts`` is not a finite ``(N, 7)`` array, ``max_time``
                 is not finite and positive, or the executed policy returns the wrong shape.
         """
-        if self.n_jobs > 1 and np.ndim(starts) == 2 and len(starts) > 1:
-            S = np.asarray(starts, dtype=float)
-            parts = fork_map(lambda rows: self._simulate(policy, S[rows], record, max_time),
-                             chunks(len(starts), self.n_jobs), self.n_jobs, what="rollout batches")
-            return Outcomes.concatenate(parts)
-        return self._simulate(policy, starts, record, max_time)
+        return self._rollouts(policy, starts, record, max_time)
 
     def _simulate(self, policy, starts, record: bool, max_time: float | None) -> Outcomes:
         task, nq = self.task, self.nq
