@@ -80,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="drop BGMM components whose Wishart dof grew by less than this over the prior "
                         "(default 0.5; 0 keeps every component: the paper's all-components predictive, math.md §1)")
     p.add_argument("--jobs", type=int, default=None,
-                   help="cores for the q fit and the IPOPT starts (default: all available; results do not depend on it)")
+                   help="cores for the q fit, the IPOPT starts and the Panda's model rollouts and start draws (default: all available; the same results, the model's rollout paths to rounding)")
     p.add_argument("--demos", type=Path, nargs="+", default=None, metavar="PATH",
                    help="recorded demonstrations (.npz / .csv files, or folders of them): fit on them and plan the "
                         "next queries, no simulated teacher (the output folder is a session, see 'session --help')")

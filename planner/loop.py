@@ -187,7 +187,9 @@ class ActiveLearner:
             (its ``H2(q)`` is then recorded; ``False`` records ``None`` and saves the q fit).
         problem_options: passed to ``world.query_problem`` (e.g. ``beta``).
         planner_options: passed to :class:`planner.query.QueryPlanner`, over
-            the world's defaults (:func:`planner.problems.planner_kwargs`).
+            the world's defaults (:func:`planner.problems.planner_kwargs`). Its ``n_jobs``
+            (default: all cores) is also :attr:`n_jobs`, the processes of the planning model's
+            rollouts (its optional ``parallel``) and of the world's start draws (``random_starts``).
         policy_options: passed to :class:`models.bgmm.BGMMPolicy` (e.g. ``prune_dof=0``
             for the paper's all-components predictive).
         demonstrations: the initial demonstrations (e.g. recorded ones read from

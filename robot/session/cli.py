@@ -42,7 +42,7 @@ def session_parser() -> argparse.ArgumentParser:
     n.add_argument("-k", "--k", type=int, default=1, help="queries to return (default 1)")
     n.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the queries to FILE")
     n.add_argument("--no-figure", action="store_true", help="no picture")
-    n.add_argument("--jobs", type=int, default=None, help="cores of the planner (results do not depend on it)")
+    n.add_argument("--jobs", type=int, default=None, help="cores of the planner and of the Panda's model rollouts (the same results, its paths to rounding)")
 
     a = sub.add_parser("add", help="add recorded demonstrations (validated, appended, refitted)")
     a.add_argument("dir", type=Path)
