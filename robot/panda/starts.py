@@ -154,5 +154,5 @@ class RegionStartSampler:
                         break
                 elif tries >= max_draws:
                     raise self._exhausted(max_draws)
-        return np.array(out).reshape(n, -1)
+        return np.array(out, dtype=float).reshape(n, self.solver.initial.shape[1])
 

@@ -366,3 +366,4 @@ def test_region_draws_on_processes_equal_one_by_one(worlds):
     np.testing.assert_array_equal(got, expected)
     assert two.bit_generator.state == one.bit_generator.state
     np.testing.assert_array_equal(world.random_starts(two, 1), [world.random_start(one)])
+    assert world.random_starts(two, 0, n_jobs=2).shape == (0, 7)
