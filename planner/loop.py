@@ -14,7 +14,7 @@ from models.entropy import renyi2
 from models.errors import ActiveBGMMError, InvalidInputError
 from models.poe import CalibratedTracker, LinearTracker, ProductOfExperts
 
-from .parallel import available_cores, check_jobs
+from .parallel import resolve_jobs
 from .problems import Problem, planner_kwargs
 from .query import QueryPlanner, QueryResult
 from .strategies import DEFAULT_STRATEGY, STRATEGIES, QueryContext, QueryStrategy, StrategyResult, make_strategy
@@ -240,8 +240,7 @@ class ActiveLearner:
                 raise InvalidInputError(f"{key} must be an integer >= 1, got {value!r}")
         self.world = world
         self.model = world.planning_model() if callable(getattr(world, "planning_model", None)) else None
-        jobs = (planner_options or {}).get("n_jobs")  # the planner's cores (its default: all)
-        self.n_jobs = available_cores() if jobs is None else check_jobs(jobs)
+        self.n_jobs = resolve_jobs((planner_options or {}).get("n_jobs"))  # the planner's cores (default: all)
         if self.n_jobs > 1 and callable(getattr(self.model, "parallel", None)):
             self.model = self.model.parallel(self.n_jobs)  # the same rollouts, split over the cores
         if self.strategy.needs_model and self.model is None:

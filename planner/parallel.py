@@ -25,7 +25,7 @@ import numpy as np
 
 from models.errors import InvalidInputError, SolverError
 
-__all__ = ["available_cores", "check_jobs", "chunks", "fork_map"]
+__all__ = ["available_cores", "check_jobs", "chunks", "fork_map", "resolve_jobs"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -44,6 +44,11 @@ def check_jobs(n_jobs) -> int:
     if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
         raise InvalidInputError(f"n_jobs must be an integer >= 1, got {n_jobs!r}")
     return int(n_jobs)
+
+
+def resolve_jobs(n_jobs) -> int:
+    """``n_jobs`` checked by :func:`check_jobs`, or every available core when it is ``None``."""
+    return available_cores() if n_jobs is None else check_jobs(n_jobs)
 
 
 def chunks(n: int, parts: int) -> list[slice]:

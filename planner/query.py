@@ -19,7 +19,7 @@ from models.mixtures import GaussianMixture
 
 from .constraints.base import Constraint
 from .multistart import LocalSolution, MultiStartSolver
-from .parallel import available_cores
+from .parallel import resolve_jobs
 from .qfit import QFitResult, ReverseKLFit
 from .target import Target
 from .terms.base import Term
@@ -175,11 +175,7 @@ class QueryPlanner:
         self.high = np.asarray(high, dtype=float)
         if self.low.ndim != 1 or self.low.shape != self.high.shape or np.any(self.high <= self.low):
             raise InvalidInputError("low and high must be 1-D of the same length with high > low")
-        if n_jobs is None:
-            n_jobs = available_cores()
-        if not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
-            raise InvalidInputError(f"n_jobs must be an integer >= 1 or None, got {n_jobs!r}")
-        self.n_jobs = int(n_jobs)
+        self.n_jobs = resolve_jobs(n_jobs)
         self.target = Target(terms, dim=self.low.shape[0])
         self.solver = MultiStartSolver(self.target, constraints, self.low, self.high, **(solver_options or {}))
         self.qfit = ReverseKLFit(

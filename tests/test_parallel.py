@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from models.errors import InvalidInputError
-from planner.parallel import available_cores, check_jobs, chunks, fork_map
+from planner.parallel import available_cores, check_jobs, chunks, fork_map, resolve_jobs
+from robot.demonstration import Outcomes
 
 
 def test_fork_map_runs_in_other_processes_and_keeps_the_order():
@@ -32,6 +33,23 @@ def test_chunks_cover_the_range_contiguously():
 
 def test_bad_job_counts_are_named():
     assert check_jobs(np.int64(2)) == 2 and available_cores() >= 1
+    assert resolve_jobs(None) == available_cores() and resolve_jobs(3) == 3
     for bad in (0, -1, 1.5, True, "2"):
         with pytest.raises(InvalidInputError, match="n_jobs"):
             check_jobs(bad)
+        with pytest.raises(InvalidInputError, match="n_jobs"):
+            resolve_jobs(bad)
+
+
+def test_outcomes_join_in_order_and_refuse_mismatched_batches():
+    names = ("success", "collision")
+    a = Outcomes(np.zeros((2, 2)), np.array([0, 1]), np.array([3, 4]), names, paths=(np.zeros((4, 2)), np.ones((5, 2))))
+    b = Outcomes(np.ones((1, 2)), np.array([1]), np.array([2]), names, paths=(np.full((3, 2), 2.0),))
+    ab = Outcomes.concatenate([a, b])
+    assert ab.verdicts.tolist() == [0, 1, 1] and ab.steps.tolist() == [3, 4, 2] and ab.starts.shape == (3, 2)
+    assert [p.shape[0] for p in ab.paths] == [4, 5, 3] and ab.configurations is None
+    assert Outcomes.concatenate([a, Outcomes(b.starts, b.verdicts, b.steps, names)]).paths is None
+    with pytest.raises(InvalidInputError, match="same verdict names"):
+        Outcomes.concatenate([a, Outcomes(b.starts, b.verdicts, b.steps, ("success", "timeout"))])
+    with pytest.raises(InvalidInputError, match="one or more"):
+        Outcomes.concatenate([])

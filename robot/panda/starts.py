@@ -52,7 +52,11 @@ class UprightStartSolver:
 
     def solve(self, position, yaw: float, rng: np.random.Generator) -> np.ndarray | None:
         """The start for the cup at ``position`` with heading ``yaw``, or ``None`` (unreachable or infeasible)."""
-        return self.solve_from(position, yaw, rng.normal(0.0, 0.05, self.initial.shape[1]))
+        return self.solve_from(position, yaw, self.noise(rng))
+
+    def noise(self, rng: np.random.Generator) -> np.ndarray:
+        """The initial guess's noise of one solve: 0.05 rad on every joint."""
+        return rng.normal(0.0, 0.05, self.initial.shape[1])
 
     def solve_from(self, position, yaw: float, noise: np.ndarray) -> np.ndarray | None:
         """:meth:`solve` with its initial-guess noise given: a pure function of its arguments."""
@@ -94,7 +98,7 @@ class RegionStartSampler:
     def _draw(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """The random part of a draw: the cup pose and the IK's initial-guess noise."""
         pose = self.region.sample(1, rng)[0]
-        return pose, rng.normal(0.0, 0.05, self.solver.initial.shape[1])
+        return pose, self.solver.noise(rng)
 
     def _solve(self, draw: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
         """The deterministic part of a draw: its start, or ``None``."""
