@@ -13,15 +13,22 @@ from models._validation import as_finite_array
 from models.errors import InvalidInputError
 
 from .constraints.base import Constraint
+from .nlp_callbacks import HessianCallback, Parameters
 from .parallel import check_jobs, fork_map
 from .target import Target
 
-__all__ = ["LocalSolution", "MultiStartSolver", "SUCCESS_STATUSES", "IPOPT_QUIET"]
+__all__ = ["IPOPT_QUIET", "LocalSolution", "MultiStartSolver", "NUMPY_HESSIAN_MIN_INSTRUCTIONS", "SUCCESS_STATUSES"]
 
 #: IPOPT return statuses that count as converged.
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 IPOPT_QUIET = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
+
+#: Size of the target's point function (CasADi instructions) from which the objective's
+#: Hessian is the numpy one. Measured (IPOPT's ``nlp_hess_l``, the same runs and iterates):
+#: reach2d (8.7k instructions, 7 of 20 components in use) CasADi 0.69 ms per call against
+#: numpy 1.92 ms; Panda (78k, 18 of 40) CasADi 8.3 ms against numpy 5.4 ms on a loaded machine.
+NUMPY_HESSIAN_MIN_INSTRUCTIONS = 30_000
 
 
 @dataclass(frozen=True)
@@ -114,6 +121,9 @@ class MultiStartSolver:
         # MX call of it: 0.9 / 6.7 ms).
         neg = -target.batch_function(1)(x, p)
         opts["grad_f"] = ca.Function("query_grad_f", [x, p], [neg, ca.gradient(neg, x)], ["x", "p"], ["f", "grad_f_x"])
+        #: The objective's Hessian in numpy (the target's value_gradient_hessian, behind a callback)
+        #: rather than CasADi's, for a target whose point function is large (see NUMPY_HESSIAN_MIN_INSTRUCTIONS).
+        self.numpy_hessian = hessian == "exact" and target.function.n_instructions() >= NUMPY_HESSIAN_MIN_INSTRUCTIONS
         if hessian == "exact":
             opts["hess_lag"] = self._lagrangian_hessian(x, p, g, neg)
         opts.update(options or {})
@@ -128,11 +138,22 @@ class MultiStartSolver:
         """IPOPT's ``hess_lag``: ``triu(lam_f ∇²(-log p̃) + ∇²(lam_gᵀ g))``.
 
         The objective's part is the Hessian of ``neg = -log p̃`` (the vectorised
-        expression of one point); the constraints' part is CasADi's own.
+        expression of one point), or with :attr:`numpy_hessian` the target's numpy
+        :meth:`~planner.target.Target.value_gradient_hessian` (parameters from
+        :meth:`solve`, not from ``p``); the constraints' part is CasADi's own.
         """
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", g.shape[0])
-        out = lam_f * ca.triu(ca.hessian(neg, x)[0])
+        if self.numpy_hessian:
+            self._params = Parameters(self.target.n_params)
+            target = self.target
+            # Kept as an attribute: CasADi holds no Python reference to the callback.
+            self._hessian_cb = HessianCallback(
+                lambda xv, pv: -target.value_gradient_hessian(xv[:, None], pv)[2][:, :, 0],
+                self.target.dim, self._params, ca.Sparsity.upper(self.target.dim), "query_hess_f")
+            out = lam_f * self._hessian_cb(x)
+        else:
+            out = lam_f * ca.triu(ca.hessian(neg, x)[0])
         if g.shape[0]:
             out = out + ca.triu(ca.hessian(ca.dot(lam_g, g), x)[0])
         return ca.Function("query_hess_lag", [x, p, lam_f, lam_g], [out], ["x", "p", "lam_f", "lam_g"], ["hess"])
@@ -166,6 +187,8 @@ class MultiStartSolver:
         n_jobs = check_jobs(n_jobs)
         p = self.target.parameters() if p is None else np.asarray(p, dtype=float)
         x0s = [np.clip(s, self.low, self.high) for s in starts]
+        if self.numpy_hessian:
+            self._params.set(p)  # before forking: every worker reads the same parameters
         return fork_map(lambda x0: self._solve_one(x0, p), x0s, n_jobs, what="IPOPT starts")
 
     def _violation(self, g: np.ndarray, slack: float) -> np.ndarray:

@@ -123,11 +123,6 @@ class QueryResult:
         return json.dumps(self.to_dict(), **kw)
 
 
-#: Batched-target size (points x SX instructions of the point function) from
-#: which the q fit's objective is evaluated on ``n_jobs`` threads.
-THREADED_BATCH_MIN_WORK = 1_000_000
-
-
 class QueryPlanner:
     """Builds the q-fit and the multi-start NLP once; :meth:`plan` reruns them.
 
@@ -185,8 +180,8 @@ class QueryPlanner:
             n_draws=n_draws,
             seed=seed,
             n_params=self.target.n_params,
-            batch_log_target=self.target.batch_function(n_components * n_draws, threads=self._batch_threads(n_components * n_draws)),
             target_value_and_gradient=self.target.value_and_gradient,
+            target_value_gradient_hessian=self.target.value_gradient_hessian,
             **(qfit_options or {}),
         )
         self.n_components = int(n_components)
@@ -196,16 +191,6 @@ class QueryPlanner:
         self.dedup_tol = float(dedup_tol)
         self.build_seconds = time.perf_counter() - t0
         self._init_q = self.qfit.init_from_bounds(self.low, self.high, np.random.default_rng(seed))
-
-    def _batch_threads(self, n_points: int) -> int:
-        """Threads for the q fit's batched target: ``n_jobs`` once the batch is big enough to pay for them.
-
-        Measured: the Panda batch (80 points x 50k SX instructions) takes 7.2 ms
-        on 2 threads against 11.2 ms on one; the 2-D batch (48 x 2k) gets slower
-        (q fit 0.57 s against 0.51 s).
-        """
-        work = n_points * self.target.function.n_instructions()
-        return self.n_jobs if work >= THREADED_BATCH_MIN_WORK else 1
 
     def initial_q(self) -> GaussianMixture:
         """The ``q`` the first round starts from (spread over the region)."""

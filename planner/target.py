@@ -96,6 +96,21 @@ class Target:
             grad += g
         return value, grad
 
+    def value_gradient_hessian(self, X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(log p̃ (N,), ∇_x (D, N), ∇²_x (D, D, N))`` at the columns of ``X (D, N)``: the terms'
+        :meth:`~planner.terms.base.Term.value_gradient_hessian`, summed (the exact-Hessian q fit's
+        second derivatives at the draws)."""
+        X = np.asarray(X, dtype=float)
+        p = np.asarray(p, dtype=float).reshape(-1)
+        d, n = X.shape
+        value, grad, hess = np.zeros(n), np.zeros((d, n)), np.zeros((d, d, n))
+        for i, t in enumerate(self.terms):
+            v, g, h = t.value_gradient_hessian(X, p[self._offsets[i] : self._offsets[i + 1]])
+            value += v
+            grad += g
+            hess += h
+        return value, grad, hess
+
     @property
     def n_params(self) -> int:
         return int(self._offsets[-1])

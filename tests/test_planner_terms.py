@@ -408,6 +408,67 @@ def test_information_density_closed_form_with_many_actions_and_padding():
     np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-10 * max(1.0, np.abs(ref_grad).max()))
 
 
+def _casadi_hessians(term, X):
+    """CasADi's Hessian of the term's batch expression at each column (the reference for the closed forms)."""
+    d = X.shape[0]
+    xs, ps = ca.SX.sym("x", d), ca.SX.sym("p", term.n_params)
+    hess = ca.Function("ref_h", [xs, ps], [ca.hessian(term.batch_expression(xs, ps), xs)[0]])
+    return np.stack([np.asarray(hess(X[:, i], term.parameters())) for i in range(X.shape[1])], axis=-1)
+
+
+@pytest.mark.parametrize("part", ["epistemic", "aleatoric", "total"])
+def test_information_density_complex_step_hessian_equals_casadi(policy_xu, part):
+    """``value_gradient_hessian`` (complex step on the hand-written reverse mode, active components only)
+    against CasADi's Hessian of ``batch_expression`` over all padded components, to 1e-10 (measured 1e-15
+    relative), and against central differences of the closed-form gradient (bound 1e-6)."""
+    term = InformationDensity(policy_xu, part=part)
+    assert policy_xu.conditioner_.m_in.shape[0] < term.n_max  # some components are padding
+    X = np.random.default_rng(12).uniform(-2, 2, (2, 30))
+    value, grad, hess = term.value_gradient_hessian(X, term.parameters())
+    ref_value, ref_grad = _casadi_value_and_gradient(term, X)
+    ref_hess = _casadi_hessians(term, X)
+    np.testing.assert_allclose(value, ref_value, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-10 * max(1.0, np.abs(ref_grad).max()))
+    np.testing.assert_allclose(hess, ref_hess, rtol=0, atol=1e-10 * max(1.0, np.abs(ref_hess).max()))
+    h = 1e-6
+    fd = np.stack([(term.value_and_gradient(X + h * e[:, None], term.parameters())[1]
+                    - term.value_and_gradient(X - h * e[:, None], term.parameters())[1]) / (2 * h)
+                   for e in np.eye(2)], axis=1)
+    np.testing.assert_allclose(hess, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
+
+
+def test_information_density_hessian_with_many_actions_and_padding():
+    """Du = 9, Dx = 3: the complex step through the blocked log-determinant, against CasADi."""
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-1, 1, (200, 3))
+    U = np.column_stack([np.sin((i + 1) * X[:, i % 3]) for i in range(9)]) + 0.05 * rng.normal(size=(200, 9))
+    term = InformationDensity(BGMMPolicy(6, random_state=0).fit(X, U))
+    Xq = rng.uniform(-1.5, 1.5, (3, 12))
+    _, _, hess = term.value_gradient_hessian(Xq, term.parameters())
+    ref = _casadi_hessians(term, Xq)
+    np.testing.assert_allclose(hess, ref, rtol=0, atol=1e-10 * max(1.0, np.abs(ref).max()))
+
+
+def test_target_value_gradient_hessian_sums_every_term_kind(policy_xu):
+    """Target.value_gradient_hessian: the closed form, the default CasADi one (region prior, an expression
+    term) and a mapped term, against CasADi's Hessian of the whole target function."""
+    from planner.terms import MappedTerm
+
+    z = ca.SX.sym("z", 2)
+    phi = ca.Function("phi", [z], [ca.vertcat(z[0] + 0.3 * ca.sin(z[1]), z[1] - 0.2 * z[0] ** 2)])
+    terms = [InformationDensity(policy_xu), MappedTerm(InformationDensity(policy_xu), phi, name="density@phi"),
+             RegionPrior([-1, -1], [1, 1]), ExpressionTerm(lambda x: -ca.sumsqr(x) * ca.cos(x[0]), name="wavy")]
+    target = Target(terms, dim=2)
+    X = np.random.default_rng(4).uniform(-1.5, 1.5, (20, 2))
+    p = target.parameters()
+    value, grad, hess = target.value_gradient_hessian(X.T, p)
+    hfun = ca.Function("h", [target.x_sym, target.p_sym], [ca.hessian(target.expr, target.x_sym)[0]])
+    ref = np.stack([np.asarray(hfun(x, p)) for x in X], axis=-1)
+    np.testing.assert_allclose(value, target.evaluate(X), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(grad, target.gradient(X).T, rtol=0, atol=1e-10 * max(1.0, np.abs(grad).max()))
+    np.testing.assert_allclose(hess, ref, rtol=0, atol=1e-10 * max(1.0, np.abs(ref).max()))
+
+
 def test_target_value_and_gradient_equals_casadi_for_every_term_kind(policy_xu):
     """Target.value_and_gradient: the closed form, the default CasADi one (region prior, an expression
     term) and a mapped term (chain rule through the feature map's Jacobian), against ``evaluate``/``gradient``."""
@@ -422,3 +483,45 @@ def test_target_value_and_gradient_equals_casadi_for_every_term_kind(policy_xu):
     value, grad = target.value_and_gradient(X.T, target.parameters())
     np.testing.assert_allclose(value, target.evaluate(X), rtol=0, atol=1e-10)
     np.testing.assert_allclose(grad, target.gradient(X).T, rtol=0, atol=1e-10 * max(1.0, np.abs(grad).max()))
+
+
+@pytest.mark.parametrize("boxes", [1, 2])
+def test_region_prior_closed_forms_equal_casadi(boxes):
+    """RegionPrior's numpy value, gradient and Hessian (one box, and a union of two) against CasADi's AD."""
+    low = np.array([[-1.0, -0.5, 0.0], [0.5, -2.0, -1.0]])[:boxes]
+    high = np.array([[1.0, 0.5, 2.0], [2.0, 1.0, 0.0]])[:boxes]
+    term = RegionPrior(low if boxes > 1 else low[0], high if boxes > 1 else high[0], beta=0.7)
+    X = np.random.default_rng(6).uniform(-3, 3, (3, 25))
+    value, grad, hess = term.value_gradient_hessian(X, np.zeros(0))
+    ref_value, ref_grad = _casadi_value_and_gradient(term, X)
+    np.testing.assert_allclose(value, ref_value, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(hess, _casadi_hessians(term, X), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(term.value_and_gradient(X, np.zeros(0))[1], grad, rtol=0, atol=0)
+
+
+def test_query_numpy_hessian_equals_casadis(policy_xu, monkeypatch):
+    """The multistart's numpy objective Hessian (used for large targets) against CasADi's, in IPOPT's
+    ``hess_lag`` to 1e-10, and the same optima from the same starts."""
+    import planner.multistart as ms
+
+    target = Target([InformationDensity(policy_xu), RegionPrior([-1, -1], [1, 1], beta=0.5)], dim=2)
+    box = BoxClearance([[0.3, 0.2]], [[0.2, 0.1]], margin=0.05, tau=1e-2)
+    casadi_solver = MultiStartSolver(target, [box], [-2, -2], [2, 2])
+    monkeypatch.setattr(ms, "NUMPY_HESSIAN_MIN_INSTRUCTIONS", 0)
+    numpy_solver = MultiStartSolver(target, [box], [-2, -2], [2, 2])
+    assert numpy_solver.numpy_hessian and not casadi_solver.numpy_hessian
+    p = target.parameters()
+    numpy_solver._params.set(p)
+    ours_fn = numpy_solver._solver.get_function("nlp_hess_l")
+    ref_fn = casadi_solver._solver.get_function("nlp_hess_l")
+    rng = np.random.default_rng(9)
+    for x0 in rng.uniform(-1.2, 1.2, (4, 2)):
+        lam_f, lam_g = rng.uniform(0.5, 2.0), rng.normal(size=1)
+        ours = np.asarray(ca.densify(ours_fn(x0, p, lam_f, lam_g)))
+        ref = np.asarray(ca.densify(ref_fn(x0, p, lam_f, lam_g)))
+        np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-10 * max(1.0, np.abs(ref).max()))
+    starts = rng.uniform(-1.5, 1.5, (4, 2))
+    for a, b in zip(numpy_solver.solve(starts), casadi_solver.solve(starts)):
+        np.testing.assert_allclose(a.x, b.x, atol=1e-7)
+        assert a.status == b.status

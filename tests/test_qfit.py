@@ -339,7 +339,8 @@ def test_chain_rule_hessian_equals_second_differences_of_the_numpy_kl():
         def kl(v, wavy=wavy):
             return _numpy_kl(fitter._layout.mixture(v), fitter.draws, wavy)
 
-        ours = np.asarray(ca.densify(hess_lag(w, pv, lam_f, np.zeros(0))))
+        fitter._params.set(pv)  # the target's parameters, read by the callbacks
+        ours = np.asarray(ca.densify(hess_lag(w, np.zeros(0), lam_f, np.zeros(0))))
         ours = np.triu(ours) + np.triu(ours, 1).T
         ref = lam_f * second_differences(kl, w, 1e-4)
         worst = max(worst, np.max(np.abs(ours - ref)) / np.max(np.abs(ref)))
@@ -436,3 +437,59 @@ def test_limited_memory_fit_with_a_numpy_target_equals_the_casadi_target():
     assert b.kl == pytest.approx(a.kl, abs=1e-10)
     assert b.iterations == a.iterations
     np.testing.assert_allclose(b.q.means, a.q.means, atol=1e-8)
+
+
+def test_exact_fit_nlp_functions_equal_casadis_ad_of_the_graph():
+    """The exact fit's IPOPT functions (numpy callbacks: closed-form KL and gradient, chain-rule Hessian on
+    the target's numpy derivatives) against CasADi's own AD of the SX graph of the same objective, to 1e-10
+    (the path they replaced; measured 1e-14)."""
+    from planner.qfit.objective import mixture_terms
+
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 2)
+    expr = -ca.sumsqr(x - p) + ca.sin(3 * x[0]) * ca.cos(2 * x[1]) + 0.3 * x[0] ** 3
+    f = ca.Function("wavy", [x, p], [expr])
+    fitter = ReverseKLFit(f, 2, n_components=3, n_draws=6, seed=2, bounds=BOX, hessian="exact")
+    assert fitter.chain_rule_hessian
+    ws, ps = ca.SX.sym("w", fitter._layout.n_w), ca.SX.sym("p", 2)
+    Xs, coef, elogq = mixture_terms(fitter._layout, fitter._eps)(ws)
+    kl = elogq - ca.dot(coef, f.map(Xs.shape[1])(Xs, ps))
+    hess, grad = ca.hessian(kl, ws)
+    ref = ca.Function("ref", [ws, ps], [kl, grad, hess])
+    nlp_f = fitter._solver.get_function("nlp_grad_f")
+    nlp_h = fitter._solver.get_function("nlp_hess_l")
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        w, pv = rng.normal(scale=0.5, size=fitter._layout.n_w), rng.normal(size=2)
+        fitter._params.set(pv)
+        ref_kl, ref_grad, ref_hess = (np.asarray(v) for v in ref(w, pv))
+        ours_kl, ours_grad = (np.asarray(v) for v in nlp_f(w, np.zeros(0)))
+        ours_hess = np.asarray(ca.densify(nlp_h(w, np.zeros(0), 1.0, np.zeros(0))))
+        assert ours_kl.item() == pytest.approx(ref_kl.item(), abs=1e-10)
+        np.testing.assert_allclose(ours_grad.ravel(), ref_grad.ravel(), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(ours_hess, np.triu(ref_hess), rtol=0, atol=1e-10 * max(1.0, np.abs(ref_hess).max()))
+
+
+def test_exact_fit_with_the_planners_numpy_target_equals_the_casadi_target():
+    """A policy target (information density + region prior): the numpy values, gradients and Hessians of
+    :class:`planner.target.Target` give the same IPOPT iterates as CasADi's derivatives of its function."""
+    from models import BGMMPolicy
+    from planner.target import Target
+    from planner.terms import InformationDensity, RegionPrior
+
+    rng = np.random.default_rng(1)
+    t = rng.uniform(0, 1, 200)
+    X = np.column_stack([2 * t - 1, 0.6 * np.sin(3 * t)]) + 0.03 * rng.standard_normal((200, 2))
+    U = np.column_stack([np.ones_like(t), np.cos(3 * t)]) + 0.05 * rng.standard_normal((200, 2))
+    policy = BGMMPolicy(8, random_state=0).fit(X, U)
+    target = Target([InformationDensity(policy), RegionPrior([-2, -2], [2, 2])], dim=2)
+    pv = target.parameters()
+    kw = dict(n_components=3, n_draws=6, seed=3, n_params=target.n_params, bounds=(np.array([-2.0, -2]), np.array([2.0, 2])),
+              hessian="exact")
+    a = ReverseKLFit(target.function, 2, **kw).fit(pv)
+    b = ReverseKLFit(target.function, 2, target_value_and_gradient=target.value_and_gradient,
+                     target_value_gradient_hessian=target.value_gradient_hessian, **kw).fit(pv)
+    assert b.iterations == a.iterations
+    assert b.kl == pytest.approx(a.kl, abs=1e-10)
+    np.testing.assert_allclose(b.q.means, a.q.means, atol=1e-8)
+    with pytest.raises(InvalidInputError, match="target_value_gradient_hessian"):
+        ReverseKLFit(target.function, 2, target_value_gradient_hessian="not callable", **kw)

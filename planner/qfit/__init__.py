@@ -20,10 +20,12 @@ directions the draws under-sample; standardised, a Gaussian target is
 recovered exactly.
 
 The estimate is deterministic and smooth in (μ, L, logits), so IPOPT (or
-L-BFGS-B) solves it.
-The NLP is built once per :class:`ReverseKLFit` with ``p`` as an NLP parameter
-and reused by every :meth:`ReverseKLFit.fit` (warm start: pass the previous
-``q`` as ``init``). Each fit has two phases on the same solver: (1) weights
+L-BFGS-B) solves it. Its value and gradient are the closed form of
+:class:`~planner.qfit.mixture_kl.MixtureKL` on the target's values and gradients at the
+draws, in both modes. The exact mode's IPOPT NLP (numpy callbacks,
+:mod:`~planner.qfit.callbacks`) is built once per :class:`ReverseKLFit` and reused by
+every :meth:`ReverseKLFit.fit`, which sets the target's parameters ``p`` first (warm
+start: pass the previous ``q`` as ``init``). Each fit has two phases: (1) weights
 frozen at the initial ones (logits fixed through ``lbx = ubx``), so components
 far from the mass cannot die before they move; (2) weights free.
 
@@ -38,8 +40,12 @@ shift-invariant).
 Two optimisers, by ``hessian``:
 
 * ``"exact"``: IPOPT with the exact Hessian, formed by the chain rule
-  (:func:`~planner.qfit.objective.chain_rule_hessian`: the target's D×D Hessian per draw, then a
-  cheap quadratic surrogate differentiated in the mixture parameters).
+  (:func:`~planner.qfit.objective.surrogate_hessian`: the target's D×D Hessian per draw —
+  the planner's :meth:`~planner.target.Target.value_gradient_hessian`, the information
+  density's by the complex step on its closed-form gradient — then a cheap quadratic
+  surrogate differentiated in the mixture parameters by CasADi). It replaced the expanded SX
+  graph of the whole objective and its Hessian (same values, gradients and Hessians to 1e-14,
+  the same iterates; reach2d q fit 2.1 s → 0.75 s, see README).
   A solve ending with one of :data:`ACCEPTABLE_STATUSES`
   (``Solve_Succeeded``, ``Solved_To_Acceptable_Level``,
   ``Maximum_Iterations_Exceeded``, ``Search_Direction_Becomes_Too_Small``)
@@ -84,8 +90,9 @@ shared 2-core machine):
 dimensions (and when the target has second derivatives) and L-BFGS-B above.
 Modules: :mod:`~planner.qfit.layout` (the decision vector and its bounds),
 :mod:`~planner.qfit.draws` (the fixed standardised draws),
-:mod:`~planner.qfit.objective` (the fixed-draw KL as a CasADi graph and its chain-rule Hessian, for IPOPT),
-:mod:`~planner.qfit.mixture_kl` (the fixed-draw KL and its gradient in closed form, for L-BFGS-B),
+:mod:`~planner.qfit.objective` (the fixed-draw KL's mixture terms as a CasADi graph and the chain-rule Hessian),
+:mod:`~planner.qfit.mixture_kl` (the fixed-draw KL and its gradient in closed form, for both modes),
+:mod:`~planner.qfit.callbacks` (the exact mode's IPOPT functions as CasADi callbacks on numpy),
 :mod:`~planner.qfit.checks` (validation of the arguments),
 :mod:`~planner.qfit.solvers` (one IPOPT or L-BFGS-B phase),
 :mod:`~planner.qfit.result` (:class:`QFitResult`) and :mod:`~planner.qfit.fit`

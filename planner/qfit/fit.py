@@ -17,7 +17,8 @@ from .checks import check_box, check_init, check_p, validate_batch, validate_tar
 from .draws import moment_matched_draws
 from .layout import LOGIT_RANGE, Layout
 from .mixture_kl import MixtureKL
-from .objective import chain_rule_hessian, mixture_terms
+from ..nlp_callbacks import HessianCallback, ObjectiveCallback, Parameters
+from .objective import mixture_terms, point_fgh, surrogate_hessian
 from .result import QFitResult
 from .solvers import ipopt_phase, lbfgsb_phase
 
@@ -35,15 +36,19 @@ AUTO_EXACT_MAX_DIM: int = 4
 class ReverseKLFit:
     """Reverse-KL Gaussian-mixture fit of an unnormalised log target (math.md §7).
 
-    The NLP (objective above, variables ``w = [μ, chol, logits]``, parameter
-    ``p``) and its IPOPT solver are built once here; :meth:`fit` only solves.
+    The objective above (variables ``w = [μ, chol, logits]``, parameter ``p``) is
+    evaluated in closed form on the target at the draws; for the exact Hessian its
+    IPOPT solver (numpy callbacks, :mod:`planner.qfit.callbacks`) is built once here;
+    :meth:`fit` only solves.
 
     Args:
         log_target: ``f(x (dim,), p (n_params,)) -> log p̃(x; p)`` (scalar), or
-            ``f(x) -> scalar`` when there are no parameters. It is mapped over
-            the K·N draws and the NLP expanded to SX (a ``casadi.Callback``
-            inside works too, with its own derivatives or finite differences;
-            use ``hessian="limited-memory"`` for it).
+            ``f(x) -> scalar`` when there are no parameters. Unless the numpy
+            callables below are given, its values, gradients (and, for the exact
+            Hessian, second derivatives) at the K·N draws come from it mapped over
+            them (a ``casadi.Callback`` inside works too, with its own derivatives
+            or finite differences; it has no second derivatives, so "auto" then
+            falls back to the limited-memory fit).
         dim: Dimension D of ``x``.
         n_components: Number K of mixture components (≥ 1).
         n_draws: Number N of fixed draws per component (≥ 1; ``N > D`` for
@@ -63,16 +68,19 @@ class ReverseKLFit:
         free_weights: Run the second (free-weights) phase.
         tol: IPOPT tolerance.
         batch_log_target: Optional ``F(X (dim, K·N), p) -> (1, K·N)``, the same
-            target at every column (e.g. :meth:`planner.target.Target.batch_function`).
-            When given, the objective and its gradient evaluate it — one
-            vectorised MX graph instead of K·N copies of the point function
-            (the exact Hessian still comes from ``log_target``, see
-            :func:`~planner.qfit.objective.chain_rule_hessian`).
+            target at every column (e.g. :meth:`planner.target.Target.batch_function`):
+            when ``target_value_and_gradient`` is not given, the values and gradients
+            at the draws come from it (one vectorised MX graph instead of K·N copies
+            of the point function).
         target_value_and_gradient: Optional ``(X (dim, K·N), p) -> (f (K·N,), ∇_x f (dim, K·N))``
-            in numpy (e.g. :meth:`planner.target.Target.value_and_gradient`). The
-            limited-memory fit evaluates its objective and gradient as the closed form of
-            :class:`~planner.qfit.mixture_kl.MixtureKL` on these; when ``None``, on
-            ``log_target`` mapped over the draws and its CasADi gradient.
+            in numpy (e.g. :meth:`planner.target.Target.value_and_gradient`). Both modes
+            evaluate their objective and gradient as the closed form of
+            :class:`~planner.qfit.mixture_kl.MixtureKL` on these.
+        target_value_gradient_hessian: Optional ``(X, p) -> (f, ∇_x f, ∇²_x f (dim, dim, K·N))``
+            in numpy (e.g. :meth:`planner.target.Target.value_gradient_hessian`): the
+            exact mode's Hessian is the chain rule
+            (:func:`~planner.qfit.objective.surrogate_hessian`) on these; when ``None``,
+            on CasADi's Hessian of ``log_target`` at each draw.
 
     Attributes:
         hessian: The resolved Hessian mode (``"auto"`` replaced).
@@ -99,6 +107,8 @@ class ReverseKLFit:
         tol: float = 1e-6,
         batch_log_target: ca.Function | None = None,
         target_value_and_gradient: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
+        target_value_gradient_hessian: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+        | None = None,
     ) -> None:
         t0 = time.perf_counter()
         if not isinstance(dim, (int, np.integer)) or dim < 1:
@@ -126,6 +136,9 @@ class ReverseKLFit:
         if target_value_and_gradient is not None and not callable(target_value_and_gradient):
             raise InvalidInputError("target_value_and_gradient must be a callable (X, p) -> (values, gradients)")
         self._target_fg = target_value_and_gradient
+        if target_value_gradient_hessian is not None and not callable(target_value_gradient_hessian):
+            raise InvalidInputError("target_value_gradient_hessian must be a callable (X, p) -> (values, gradients, Hessians)")
+        self._target_fgh = target_value_gradient_hessian
         self.min_std = float(min_std)
         self.free_weights = bool(free_weights)
         self.tol = float(tol)
@@ -149,44 +162,19 @@ class ReverseKLFit:
 
     # ------------------------------------------------------------------ build
     def _build(self, log_target: ca.Function) -> None:
+        """The objective in closed form on the target at the draws; for the exact mode also IPOPT's NLP."""
         self._set_std_bounds()
+        self._target_fg = self._target_fg or self._casadi_target_fg(log_target)
+        self._fg = self._closed_form_fg
+        self._solver = None
         self.chain_rule_hessian = False
-        self.expanded = False
-        if self.hessian == "limited-memory":
-            self._build_closed_form(log_target)
+        if self.hessian != "exact":
             return
-        layout = self._layout
-        k, n = self.n_components, self.n_draws
-        terms = mixture_terms(layout, self._eps)
-        w = ca.MX.sym("w", layout.n_w)
-        p = ca.MX.sym("p", self.n_params)
-        x_all, coef, elogq = terms(w)
-        if self._batch is not None:
-            f_vals = self._batch(x_all, p)
-        else:
-            fmap = log_target.map(k * n)
-            f_vals = fmap(x_all, p) if log_target.n_in() == 2 else fmap(x_all)
-        kl = elogq - ca.dot(coef, f_vals)
-        kl_fn = ca.Function("qfit_kl", [w, p], [kl], ["w", "p"], ["kl"])
-        expand = False
-        if self._batch is None:
+        n_points = self.n_components * self.n_draws
+        fgh = self._target_fgh
+        if fgh is None:
             try:
-                kl_fn = kl_fn.expand()
-                expand = True
-            except RuntimeError:
-                pass  # e.g. a Callback inside: keep the MX graph.
-        self.expanded = expand
-        self._kl_fn = kl_fn
-
-        ws = (ca.SX if expand else ca.MX).sym("w", layout.n_w)
-        ps = (ca.SX if expand else ca.MX).sym("p", self.n_params)
-        kl_sym = kl_fn(ws, ps)
-        self.chain_rule_hessian = False
-        hess_lag = None
-        if self.hessian == "exact":
-            try:
-                hess_lag = chain_rule_hessian(terms, log_target, layout, k * n, self.n_params)
-                self.chain_rule_hessian = True
+                fgh = self._casadi_target_fgh(point_fgh(log_target, self.dim, self.n_params, n_points))
             except RuntimeError as exc:  # no second derivatives, e.g. a Callback inside
                 if not self._auto_hessian:
                     raise InvalidInputError(
@@ -196,19 +184,65 @@ class ReverseKLFit:
                 self.hessian = "limited-memory"
                 if not self._max_iter_given:
                     self.max_iter = DEFAULT_MAX_ITER["limited-memory"]
-        if self.hessian == "exact":
-            opts: dict[str, Any] = {
-                "ipopt.print_level": 0,
-                "print_time": False,
-                "ipopt.sb": "yes",
-                "ipopt.tol": self.tol,
-                "ipopt.max_iter": self.max_iter,
-                "hess_lag": hess_lag,
-            }
-            self._solver = ca.nlpsol("qfit", "ipopt", {"x": ws, "p": ps, "f": kl_sym}, opts)
-            self._fg = None
+                return
+        self.chain_rule_hessian = True
+        layout = self._layout
+        surrogate = surrogate_hessian(mixture_terms(layout, self._eps), layout, n_points)
+        self._params = Parameters(self.n_params)
+        points = self._mixture_kl.points
+
+        def hessian(w: np.ndarray, p: np.ndarray) -> ca.DM:
+            X = points(w)
+            f, g, h = fgh(X, p)
+            d, n = X.shape
+            return surrogate(w, X, np.reshape(f, (1, n)), g, np.reshape(h, (d * d, n), order="F"))
+
+        # The callbacks must outlive the solver (CasADi holds no Python reference to them).
+        self._objective_cb = ObjectiveCallback(self._fg, layout.n_w, self._params, "qfit_kl")
+        self._hessian_cb = HessianCallback(hessian, layout.n_w, self._params, surrogate.sparsity_out(0), "qfit_hess")
+        ws = ca.MX.sym("w", layout.n_w)
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
+        hess_lag = ca.Function("qfit_hess_lag", [ws, ca.MX.sym("p", 0), lam_f, lam_g], [lam_f * self._hessian_cb(ws)],
+                               ["x", "p", "lam_f", "lam_g"], ["hess"])
+        opts: dict[str, Any] = {
+            "ipopt.print_level": 0,
+            "print_time": False,
+            "ipopt.sb": "yes",
+            "ipopt.tol": self.tol,
+            "ipopt.max_iter": self.max_iter,
+            "hess_lag": hess_lag,
+        }
+        self._solver = ca.nlpsol("qfit", "ipopt", {"x": ws, "f": self._objective_cb(ws)}, opts)
+
+    def _casadi_target_fg(self, log_target: ca.Function) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """``(X, p) -> (f, ∇f)`` at the draws by CasADi: ``batch_log_target`` if given, else ``log_target`` mapped."""
+        k, n = self.n_components, self.n_draws
+        xs = ca.MX.sym("X", self.dim, k * n)
+        pm = ca.MX.sym("p", self.n_params)
+        if self._batch is not None:
+            row = self._batch(xs, pm)
         else:
-            self._build_closed_form(log_target)
+            fmap = log_target.map(k * n)
+            row = fmap(xs, pm) if log_target.n_in() == 2 else fmap(xs)
+        fg = ca.Function("qfit_target_fg", [xs, pm], [row, ca.gradient(ca.sum2(row), xs)])
+
+        def target_fg(X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            f, g = fg(X, p)
+            return np.asarray(f, dtype=float).reshape(-1), np.asarray(g, dtype=float)
+
+        return target_fg
+
+    def _casadi_target_fgh(self, fgh: ca.Function) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, ...]]:
+        """``(X, p) -> (f (n,), ∇f (D, n), ∇²f (D, D, n))`` in numpy from :func:`point_fgh`'s map."""
+        d = self.dim
+
+        def target_fgh(X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, ...]:
+            f, g, h = fgh(X, p) if self.n_params else fgh(X, np.zeros(0))
+            n = X.shape[1]
+            return (np.asarray(f, dtype=float).reshape(-1), np.asarray(g, dtype=float),
+                    np.asarray(h, dtype=float).reshape(d, d, n, order="F"))
+
+        return target_fgh
 
     def _set_std_bounds(self) -> None:
         """Bounds on the log-diagonal of every Cholesky factor."""
@@ -225,31 +259,9 @@ class ReverseKLFit:
         return self._mixture_kl.value_and_gradient(w, f, g)
 
     def _kl(self, w: np.ndarray, p: np.ndarray) -> float:
-        """The objective at ``w`` (the closed form in the limited-memory mode, the NLP's graph in the exact one)."""
-        if self._solver is None:
-            f, _ = self._target_fg(self._mixture_kl.points(w), p)
-            return self._mixture_kl.value(w, f)
-        return float(self._kl_fn(w, p))
-
-    def _build_closed_form(self, log_target: ca.Function) -> None:
-        """The limited-memory mode's objective: the closed form on the target's values and gradients."""
-        k, n = self.n_components, self.n_draws
-        # scipy's L-BFGS-B on the objective and its gradient in one call, both in
-        # closed form (MixtureKL) on the target's values and gradients at the draws.
-        if self._target_fg is None:
-            xs = ca.MX.sym("X", self.dim, k * n)
-            pm = ca.MX.sym("p", self.n_params)
-            fmap = log_target.map(k * n)
-            row = fmap(xs, pm) if log_target.n_in() == 2 else fmap(xs)
-            fg = ca.Function("qfit_target_fg", [xs, pm], [row, ca.gradient(ca.sum2(row), xs)])
-
-            def target_fg(X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-                f, g = fg(X, p)
-                return np.asarray(f, dtype=float).reshape(-1), np.asarray(g, dtype=float)
-
-            self._target_fg = target_fg
-        self._fg = self._closed_form_fg
-        self._solver = None
+        """The objective at ``w`` (the closed form, in either Hessian mode)."""
+        f, _ = self._target_fg(self._mixture_kl.points(w), p)
+        return self._mixture_kl.value(w, f)
 
     # ------------------------------------------------------------- utilities
     @property
@@ -335,7 +347,8 @@ class ReverseKLFit:
         if self._solver is None:
             w, iters, status = lbfgsb_phase(self._fg, w0, p, lbx, ubx, phase, self.max_iter, self.tol)
         else:
-            w, iters, status = ipopt_phase(self._solver, w0, p, lbx, ubx, phase)
+            self._params.set(p)
+            w, iters, status = ipopt_phase(self._solver, w0, lbx, ubx, phase)
         # Re-evaluate at the projected point so that ``kl`` is exactly the
         # objective of the returned mixture.
         w = self._clip(w)

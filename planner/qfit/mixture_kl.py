@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from .layout import LOG_2PI, Layout
 
@@ -45,6 +44,9 @@ class MixtureKL:
         #: column (m, n) of the stacked draws belongs to component m
         self._owner = np.repeat(np.arange(k), n)
         self._own_sq = np.sum(self.eps**2, axis=1).reshape(-1)  # |ε_mn|², (K·N,)
+        self._own = self._owner[None, :] == np.arange(k)[:, None]  # (K, K·N): j == m
+        self._eps_cols = np.transpose(self.eps, (1, 0, 2)).reshape(d, -1)  # ε as the columns of X
+        self._own_sq_tiled = np.broadcast_to(self._own_sq[None], (k, k * n))
 
     def factors(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(means (K, D), L (K, D, D), log-diagonals (K, D), logits (K,))`` of ``w``."""
@@ -65,17 +67,17 @@ class MixtureKL:
     def _log_q_terms(self, w: np.ndarray, X: np.ndarray):
         means, lower, log_diag, logits = self.factors(w)
         k, d = self.k, self.d
-        log_pi = logits - np.logaddexp.reduce(logits)
-        z = np.empty((k, d, X.shape[1]))
-        for j in range(k):
-            z[j] = solve_triangular(lower[j], X - means[j][:, None], lower=True, check_finite=False)
-        own = (self._owner[None, :] == np.arange(k)[:, None])  # (K, K·N): j == m
-        z[:, :, :] = np.where(own[:, None, :], np.transpose(self.eps, (1, 0, 2)).reshape(d, -1)[None], z)
-        sq = np.sum(z * z, axis=1)
-        sq[own] = np.broadcast_to(self._own_sq[None], sq.shape)[own]
+        log_pi = logits - _logsumexp(logits[:, None])[0]
+        # L_j⁻¹ of every component at once (triangular, D ≤ a few dozen): z_j = L_j⁻¹ (x - μ_j).
+        inv = np.linalg.inv(lower)
+        z = np.einsum("jde,en->jdn", inv, X) - np.einsum("jde,je->jd", inv, means)[:, :, None]
+        own = self._own
+        z[:, :, :] = np.where(own[:, None, :], self._eps_cols[None], z)
+        sq = np.einsum("jdn,jdn->jn", z, z)
+        sq[own] = self._own_sq_tiled[own]
         t = (log_pi - np.sum(log_diag, axis=1) - 0.5 * d * LOG_2PI)[:, None] - 0.5 * sq
-        log_q = np.logaddexp.reduce(t, axis=0)
-        return means, lower, log_pi, z, own, t, log_q
+        log_q = _logsumexp(t)
+        return means, inv, log_pi, z, own, t, log_q
 
     def value(self, w: np.ndarray, f: np.ndarray) -> float:
         """``KL(w)`` given the target's values ``f (K·N,)`` at :meth:`points`."""
@@ -88,7 +90,7 @@ class MixtureKL:
         """``(KL(w), ∇_w KL)`` given the target's values ``f (K·N,)`` and gradients ``g (D, K·N)`` at :meth:`points`."""
         lay, k, d, n = self.layout, self.k, self.d, self.n
         X = self.points(w)
-        means, lower, log_pi, z, own, t, log_q = self._log_q_terms(w, X)
+        means, inv, log_pi, z, own, t, log_q = self._log_q_terms(w, X)
         pi = np.exp(log_pi)
         c = np.repeat(pi / n, n)  # (K·N,)
         diff = log_q - f
@@ -97,9 +99,7 @@ class MixtureKL:
         cr = c[None] * r
         cr_other = np.where(own, 0.0, cr)
         v = z * cr_other[:, None, :]  # c r z, (K, D, K·N)
-        u = np.empty_like(v)
-        for j in range(k):
-            u[j] = solve_triangular(lower[j], v[j], lower=True, trans="T", check_finite=False)
+        u = np.einsum("jed,jen->jdn", inv, v)  # L_j⁻ᵀ v_j
         G = -np.sum(u, axis=0) - c[None] * g  # (D, K·N)
         Gk = G.reshape(d, k, n)
         eps = self.eps
@@ -118,3 +118,9 @@ class MixtureKL:
         grad[lay.chol] = chol.reshape(-1)
         grad[lay.logits] = d_logits
         return kl, grad
+
+
+def _logsumexp(t: np.ndarray) -> np.ndarray:
+    """``log Σ_rows exp(t)`` per column, shifted by the column's maximum."""
+    top = np.max(t, axis=0)
+    return top + np.log(np.sum(np.exp(t - top), axis=0))

@@ -1,4 +1,4 @@
-"""The fixed-draw estimate of ``KL(q || p̃)`` as CasADi functions, and its exact Hessian by the chain rule."""
+"""The fixed-draw estimate of ``KL(q || p̃)`` as a CasADi function, and its exact Hessian by the chain rule."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 
 from .layout import LOG_2PI, Layout
 
-__all__ = ["chain_rule_hessian", "mixture_terms"]
+__all__ = ["mixture_terms", "point_fgh", "surrogate_hessian"]
 
 
 def _lse(terms: list[ca.SX]) -> ca.SX:
@@ -93,10 +93,8 @@ def mixture_terms(layout: Layout, eps: np.ndarray) -> ca.Function:
     )
 
 
-def chain_rule_hessian(
-    terms: ca.Function, log_target: ca.Function, layout: Layout, n_points: int, n_params: int
-) -> ca.Function:
-    """The exact Hessian of the fixed-draw KL through the chain rule, as IPOPT's ``hess_lag``.
+def surrogate_hessian(terms: ca.Function, layout: Layout, n_points: int) -> ca.Function:
+    """The exact Hessian of the fixed-draw KL by the chain rule, given the target's derivatives at the draws.
 
     With ``X(w)`` the draws, ``c(w)`` their coefficients and ``f`` the target,
     the objective is ``KL(w) = E_q log q(w) - Σ_c c_c(w) f(X_c(w))``. Its
@@ -108,20 +106,13 @@ def chain_rule_hessian(
     with ``X0 = X(w0)`` and ``(f_c, g_c, H_c)`` the value, gradient and
     Hessian of ``f`` at ``X0_c`` (``T_c - f = o(|X - X0_c|²)``, so the two
     agree to second order in ``w``). The target's own Hessian is then taken
-    once per draw in its D coordinates, and only the cheap surrogate is
-    differentiated twice in the K(D + D(D+1)/2 + 1) mixture parameters —
-    instead of the whole mapped target in every one of them (measured in
-    ``bench/bench_qfit.py``).
+    once per draw in its D coordinates (numpy: :meth:`planner.target.Target.value_gradient_hessian`,
+    or :func:`point_fgh`), and only the cheap surrogate is differentiated twice in the
+    K(D + D(D+1)/2 + 1) mixture parameters — instead of the whole mapped target in every one of them.
 
-    Signature as CasADi's ``hess_lag``: ``(w, p, lam_f, lam_g[0]) -> triu(∇²_w (lam_f · KL))``.
+    Returns ``(w, X0 (D, n), f0 (1, n), g0 (D, n), h0 (D·D, n)) -> triu(∇²_w S)`` (SX, evaluated at ``w = w0``).
     """
     d = layout.dim
-    x = ca.SX.sym("x", d)
-    p = ca.SX.sym("p", n_params)
-    fx = log_target(x, p) if log_target.n_in() == 2 else log_target(x)
-    hess_x, grad_x = ca.hessian(fx, x)
-    fgh = ca.Function("qfit_target_fgh", [x, p], [fx, grad_x, ca.reshape(hess_x, d * d, 1)]).map(n_points)
-
     w = ca.SX.sym("w", layout.n_w)
     x0 = ca.SX.sym("x0", d, n_points)
     f0 = ca.SX.sym("f0", 1, n_points)
@@ -134,15 +125,17 @@ def chain_rule_hessian(
         hc = ca.reshape(h0[:, c], d, d)
         taylor = f0[0, c] + ca.dot(g0[:, c], dx) + 0.5 * ca.dot(dx, ca.mtimes(hc, dx))
         surrogate = surrogate - coef[0, c] * taylor
-    hess_s = ca.Function(
-        "qfit_surrogate_hess", [w, x0, f0, g0, h0], [ca.triu(ca.hessian(surrogate, w)[0])]
-    )
+    return ca.Function("qfit_surrogate_hess", [w, x0, f0, g0, h0], [ca.triu(ca.hessian(surrogate, w)[0])])
 
-    wm = ca.MX.sym("w", layout.n_w)
-    pm = ca.MX.sym("p", n_params)
-    lam_f = ca.MX.sym("lam_f")
-    lam_g = ca.MX.sym("lam_g", 0)
-    xm = terms(wm)[0]
-    fm, gm, hm = fgh(xm, pm)
-    out = lam_f * hess_s(wm, xm, fm, gm, hm)
-    return ca.Function("qfit_hess_lag", [wm, pm, lam_f, lam_g], [out], ["x", "p", "lam_f", "lam_g"], ["hess"])
+
+def point_fgh(log_target: ca.Function, dim: int, n_params: int, n_points: int) -> ca.Function:
+    """``(X (D, n), p) -> (f (1, n), ∇f (D, n), ∇²f (D·D, n))``: CasADi's derivatives of a point target, mapped.
+
+    Raises:
+        RuntimeError: CasADi cannot form the second derivatives (e.g. a Callback inside).
+    """
+    x = ca.SX.sym("x", dim)
+    p = ca.SX.sym("p", n_params)
+    fx = log_target(x, p) if log_target.n_in() == 2 else log_target(x)
+    hess_x, grad_x = ca.hessian(fx, x)
+    return ca.Function("qfit_target_fgh", [x, p], [fx, grad_x, ca.reshape(hess_x, dim * dim, 1)]).map(n_points)

@@ -25,14 +25,17 @@ ACCEPTABLE_STATUSES: frozenset[str] = frozenset(
 
 
 def ipopt_phase(
-    solver: ca.Function, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, phase: str
+    solver: ca.Function, w0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, phase: str
 ) -> tuple[np.ndarray, int, str]:
     """IPOPT from ``w0`` within ``[lbx, ubx]``; returns ``(w, iterations, status)``.
+
+    The NLP has no parameters (the q fit's callbacks read the target's from
+    :class:`~planner.qfit.callbacks.Parameters`).
 
     Raises:
         SolverError: the status is not one of :data:`ACCEPTABLE_STATUSES`.
     """
-    sol = solver(x0=w0, p=p, lbx=lbx, ubx=ubx)
+    sol = solver(x0=w0, lbx=lbx, ubx=ubx)
     stats = solver.stats()
     status = str(stats.get("return_status", "unknown"))
     iters = int(stats.get("iter_count", 0))

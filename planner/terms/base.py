@@ -70,3 +70,23 @@ class Term(ABC):
             cache[key] = ca.Function(f"{self.name}_value_and_gradient", [Xs, ps], [row, ca.gradient(ca.sum2(row), Xs)])
         value, grad = cache[key](X, np.asarray(p, dtype=float).reshape(-1))
         return np.asarray(value, dtype=float).reshape(-1), np.asarray(grad, dtype=float).reshape(key)
+
+    def value_gradient_hessian(self, X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(values (N,), ∇_x (Dx, N), ∇²_x (Dx, Dx, N))`` at the columns of ``X (Dx, N)`` (numpy).
+
+        Default: CasADi's Hessian of :meth:`expression` at one point, mapped over the
+        columns (one function per batch size, built on first use). A term with a
+        closed form overrides it.
+        """
+        X = np.asarray(X, dtype=float)
+        dx, n = X.shape
+        cache = self.__dict__.setdefault("_value_gradient_hessian_fns", {})
+        if n not in cache:
+            x = ca.SX.sym("x", dx)
+            ps = ca.SX.sym("p", self.n_params)
+            hess, grad = ca.hessian(self.expression(x, ps), x)
+            point = ca.Function("term_fgh", [x, ps], [self.expression(x, ps), grad, ca.reshape(hess, dx * dx, 1)])
+            cache[n] = point.map(n)
+        value, grad, hess = cache[n](X, np.asarray(p, dtype=float).reshape(-1))
+        return (np.asarray(value, dtype=float).reshape(-1), np.asarray(grad, dtype=float).reshape(dx, n),
+                np.asarray(hess, dtype=float).reshape(dx, dx, n, order="F"))

@@ -142,16 +142,6 @@ class InformationDensity(Term):
     def expression(self, x, p):
         return self.batch_expression(x, p)
 
-    def _pair_incidence(self, du: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(E_a, E_b)``, ``(K, P·Du)``: 1 where a row of the pair blocks belongs to its first / second component."""
-        if not hasattr(self, "_incidence"):
-            rows = np.arange(self._pair_a.size * du)
-            first, second = np.zeros((self.n_max, rows.size)), np.zeros((self.n_max, rows.size))
-            first[np.repeat(self._pair_a, du), rows] = 1.0
-            second[np.repeat(self._pair_b, du), rows] = 1.0
-            self._incidence = (first, second)
-        return self._incidence
-
     def value_and_gradient(self, X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(H2 (N,), ∇_x H2 (Dx, N))`` at the columns of ``X (Dx, N)``: :meth:`batch_expression` in numpy, reverse mode by hand.
 
@@ -165,18 +155,79 @@ class InformationDensity(Term):
         and total parts, 0 for the aleatoric), ``∂/∂y = 2 y ∂/∂δ²`` and
         ``∇_x = L⁻ᵀ ∂/∂y + Aᵀ ∂/∂proj``.
         """
+        return self._value_and_gradient(np.asarray(X, dtype=float), p)
+
+    def value_gradient_hessian(self, X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(H2 (N,), ∇_x H2 (Dx, N), ∇²_x H2 (Dx, Dx, N))``: :meth:`value_and_gradient` and its complex step.
+
+        The gradient code is complex-analytic in ``x`` (its only non-analytic step, the
+        log-sum-exp shift, uses the real part and cancels exactly), so for a real step
+        ``h`` and the unit vector ``e_k``
+
+            ∇²H2 e_k = Im ∇H2(x + i h e_k) / h + O(h² |∇⁴H2|)
+
+        with no difference of nearby numbers (Squire & Trapp 1998; Martins, Sturdza &
+        Alonso 2003): at ``h = 1e-30`` the truncation is far below rounding, so this is the
+        exact Hessian to rounding, like forward-mode AD on the hand-written reverse mode.
+        All ``Dx`` directions of all points run as one complex batch of ``Dx·N`` columns.
+        A test pins it to CasADi's Hessian of :meth:`batch_expression` to 1e-10.
+        """
         X = np.asarray(X, dtype=float)
-        p = np.asarray(p, dtype=float).reshape(-1)
+        dx, n = X.shape
+        step = 1e-30
+        Xc = np.repeat(X, dx, axis=1).astype(complex)  # column n·Dx + k: point n, direction k
+        Xc[np.tile(np.arange(dx), n), np.arange(n * dx)] += 1j * step
+        value, grad = self._value_and_gradient(Xc, p)
+        hess = (grad.imag / step).reshape(dx, n, dx).transpose(0, 2, 1)  # [i, k, n] = ∂²H2/∂x_i∂x_k
+        return value.real[::dx], grad.real[:, ::dx], 0.5 * (hess + hess.transpose(1, 0, 2))
+
+    def _active_blocks(self, p: np.ndarray) -> dict:
+        """The blocks of ``p`` restricted to the policy's own components and their pairs (cached per ``p``).
+
+        A padding component has gate constant :data:`PADDED_LOG_WEIGHT`; its weight, and the
+        weight of every pair it belongs to, is ``exp(-1e3 - ...)``, an exact 0 in double
+        precision, so leaving them out changes no value or gradient (only the order of
+        additions of exact zeros).
+        """
+        cached = self.__dict__.get("_blocks_cache")
+        if cached is not None and np.array_equal(cached[0], p):
+            return cached[1]
         dx, du, kmax = self.dx, self.du, self.n_max
-        n = X.shape[1]
-        ia, ib = self._pair_a, self._pair_b
-        n_pairs = ia.size
         o = self._blocks
-        gate_const, nu = p[o[0] : o[1]][:, None], p[o[1] : o[2]][:, None]
-        b = p[o[2] : o[3]][:, None]
+        gate_const = p[o[0] : o[1]]
+        comps = np.flatnonzero(gate_const != PADDED_LOG_WEIGHT)
+        keep = np.isin(self._pair_a, comps) & np.isin(self._pair_b, comps)
+        position = np.full(kmax, -1)
+        position[comps] = np.arange(comps.size)
+        ia, ib = position[self._pair_a[keep]], position[self._pair_b[keep]]
+        comp_rows = (comps[:, None] * dx + np.arange(dx)).reshape(-1)
+        pair_rows = (np.flatnonzero(keep)[:, None] * du + np.arange(du)).reshape(-1)
         linv = p[o[3] : o[4]].reshape((kmax * dx, dx), order="F")
-        logdet_i, lam, r = p[o[4] : o[5]][:, None], p[o[5] : o[6]][:, None], p[o[6] : o[7]][:, None]
-        a_mat = p[o[7] : o[8]].reshape((n_pairs * du, dx), order="F")
+        a_mat = p[o[7] : o[8]].reshape((self._pair_a.size * du, dx), order="F")
+        rows = np.arange(ia.size * du)
+        first, second = np.zeros((comps.size, rows.size)), np.zeros((comps.size, rows.size))
+        first[np.repeat(ia, du), rows] = 1.0
+        second[np.repeat(ib, du), rows] = 1.0
+        blocks = {
+            "ia": ia, "ib": ib, "first": first, "second": second,
+            "gate": gate_const[comps][:, None], "nu": p[o[1] : o[2]][comps][:, None],
+            "b": p[o[2] : o[3]][comp_rows][:, None], "linv": linv[comp_rows],
+            "logdet_i": p[o[4] : o[5]][keep][:, None], "lam": p[o[5] : o[6]][pair_rows][:, None],
+            "r": p[o[6] : o[7]][pair_rows][:, None], "a_mat": a_mat[pair_rows],
+        }
+        self._blocks_cache = (p.copy(), blocks)
+        return blocks
+
+    def _value_and_gradient(self, X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`value_and_gradient` on real or complex points ``X (Dx, N)`` (complex for the complex step)."""
+        p = np.asarray(p, dtype=float).reshape(-1)
+        dx, du = self.dx, self.du
+        n = X.shape[1]
+        blk = self._active_blocks(p)
+        ia, ib = blk["ia"], blk["ib"]
+        n_pairs, kmax = ia.size, blk["gate"].shape[0]
+        gate_const, nu, b, linv = blk["gate"], blk["nu"], blk["b"], blk["linv"]
+        logdet_i, lam, r, a_mat = blk["logdet_i"], blk["lam"], blk["r"], blk["a_mat"]
 
         y = (linv @ X - b).reshape(kmax, dx, n)
         delta2 = np.sum(y * y, axis=1)
@@ -207,7 +258,7 @@ class InformationDensity(Term):
         value = -self.weight * lse_terms
 
         t_bar = -self.weight * soft_terms  # (P, N)
-        first, second = self._pair_incidence(du)
+        first, second = blk["first"], blk["second"]
         lw_bar = (first[:, ::du] + second[:, ::du]) @ t_bar
         half = np.repeat(-0.5 * t_bar, du, axis=0)  # ∂/∂maha = ∂/∂logdet, per row of the pair blocks
         proj_bar = 2.0 * half * ratio
@@ -284,8 +335,8 @@ class InformationDensity(Term):
 
 
 def _softmax_rows(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(log Σ_rows exp(m), softmax over the rows)`` per column (numpy, max-shifted)."""
-    top = np.max(m, axis=0)
+    """``(log Σ_rows exp(m), softmax over the rows)`` per column (numpy, shifted by the real max; exact for complex ``m``)."""
+    top = np.max(m.real, axis=0)
     e = np.exp(m - top)
     total = np.sum(e, axis=0)
     return top + np.log(total), e / total

@@ -79,3 +79,23 @@ class MappedTerm(Term):
         value, grad_phi = self.term.value_and_gradient(phi, p)
         jac = jac.reshape(self.n_features, n, self.n_inputs)
         return value, np.einsum("fni,fn->in", jac, grad_phi)
+
+    def value_gradient_hessian(self, X, p):
+        """``t(φ(x))``, its gradient and ``∇²_x = J_φᵀ ∇²_φ t J_φ + Σ_f (∂t/∂φ_f) ∇²φ_f`` at the columns of
+        ``X (Dx, N)``: the term's own :meth:`~planner.terms.base.Term.value_gradient_hessian` on the
+        features, chained through CasADi's ``J_φ`` and feature Hessians ``∇²φ_f``."""
+        X = np.asarray(X, dtype=float)
+        n, nx, nf = X.shape[1], self.n_inputs, self.n_features
+        maps = self.__dict__.setdefault("_hessian_maps", {})
+        if n not in maps:
+            x = ca.SX.sym("x", nx)
+            phi = self.feature_map(x)
+            hessians = ca.vertcat(*[ca.hessian(phi[f], x)[0] for f in range(nf)])
+            maps[n] = ca.Function("features_derivatives", [x], [phi, ca.jacobian(phi, x), hessians]).map(n)
+        phi, jac, hphi = (np.asarray(v, dtype=float) for v in maps[n](X))
+        value, grad_phi, hess_phi = self.term.value_gradient_hessian(phi, p)
+        jac = jac.reshape(nf, n, nx)
+        hphi = hphi.reshape(nf, nx, n, nx)
+        grad = np.einsum("fni,fn->in", jac, grad_phi)
+        hess = np.einsum("fni,fgn,gnj->ijn", jac, hess_phi, jac) + np.einsum("fn,finj->ijn", grad_phi, hphi)
+        return value, grad, hess

@@ -83,3 +83,34 @@ class RegionPrior(Term):
         stacked = ca.vertcat(*parts)
         top = ca.mmax(stacked)
         return self.beta * (top + ca.log(ca.sum1(ca.exp(stacked - top))))
+
+    def value_and_gradient(self, X, p):
+        """``β log p_sim`` and its gradient at the columns of ``X (D, N)`` (numpy; the formula above)."""
+        value, grad, _ = self._derivatives(X, hessian=False)
+        return value, grad
+
+    def value_gradient_hessian(self, X, p):
+        """``β log p_sim``, its gradient and Hessian at the columns of ``X (D, N)``. With the box
+        responsibilities ``r_b = softmax_b(log w_b + log N_b(x))`` and ``a_b = -(x - m_b)/v_b``::
+
+            ∇ = β Σ_b r_b a_b,   ∇² = β (Σ_b r_b (a_b a_bᵀ - diag(1/v_b)) - ḡ ḡᵀ),   ḡ = Σ_b r_b a_b
+        """
+        return self._derivatives(X, hessian=True)
+
+    def _derivatives(self, X, hessian: bool):
+        X = np.asarray(X, dtype=float)
+        a = -(X[None] - self.means[:, :, None]) / self.vars[:, :, None]  # (B, D, N)
+        logn = (-0.5 * np.sum(a * a * self.vars[:, :, None], axis=1)
+                - 0.5 * np.sum(np.log(2 * np.pi * self.vars), axis=1)[:, None] + self.log_weights[:, None])
+        top = np.max(logn, axis=0)
+        e = np.exp(logn - top)
+        total = np.sum(e, axis=0)
+        r = e / total  # (B, N)
+        value = self.beta * (top + np.log(total))
+        g_bar = np.einsum("bn,bdn->dn", r, a)
+        hess = None
+        if hessian:
+            hess = self.beta * (np.einsum("bn,bdn,ben->den", r, a, a)
+                                - np.einsum("bn,bd->dn", r, 1.0 / self.vars)[:, None, :] * np.eye(X.shape[0])[:, :, None]
+                                - g_bar[:, None, :] * g_bar[None, :, :])
+        return value, self.beta * g_bar, hess
