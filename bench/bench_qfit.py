@@ -6,7 +6,9 @@ to synthetic smooth state-action data (Dx = Du = D), with the policy's
 numbers as the NLP parameters. Per case, in the same run:
 
 * 2-D (K = 6 q components, 8 policy components): IPOPT with the exact
-  chain-rule Hessian (the default up to 4-D) against L-BFGS-B;
+  chain-rule Hessian (the default up to 4-D) on the target's numpy values, gradients
+  and Hessians (what the planner passes), against the same on CasADi's derivatives
+  of the point function, and against L-BFGS-B;
 * 7-D (K = 10, 20 policy components, the Panda's sizes): L-BFGS-B on the
   closed-form objective with the target's numpy values and gradients
   (``target_value_and_gradient``, what the planner passes) against the same
@@ -151,8 +153,11 @@ def main(argv=None) -> int:
     target, box = make_target(2, 8)
     print(f"2-D: target {target.function.n_instructions()} SX instructions, K = 6 x 8 draws")
     rows = [
-        run_case("IPOPT, exact chain-rule Hessian, batch objective (ours)", target, box, 6, 8, args.repeats,
-                 hessian="exact", batch_log_target=target.batch_function(48)),
+        run_case("IPOPT, exact chain-rule Hessian, numpy target (ours)", target, box, 6, 8, args.repeats,
+                 hessian="exact", target_value_and_gradient=target.value_and_gradient,
+                 target_value_gradient_hessian=target.value_gradient_hessian),
+        run_case("IPOPT, exact chain-rule Hessian, CasADi derivatives of the point fn", target, box, 6, 8,
+                 args.repeats, hessian="exact"),
         run_case("L-BFGS-B, closed form + numpy target", target, box, 6, 8, args.repeats,
                  hessian="limited-memory", max_iter=200, target_value_and_gradient=target.value_and_gradient),
     ]
