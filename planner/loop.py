@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Mapping, Protocol
@@ -12,22 +11,16 @@ import numpy as np
 from models.bgmm import BGMMPolicy
 from models.entropy import renyi2
 from models.errors import ActiveBGMMError, InvalidInputError
-from models.poe import CalibratedTracker, LinearTracker, ProductOfExperts
+from models.poe import LinearTracker, ProductOfExperts
 
 from .parallel import resolve_jobs
 from .problems import Problem, planner_kwargs
 from .query import QueryPlanner, QueryResult
-from .strategies import DEFAULT_STRATEGY, STRATEGIES, QueryContext, QueryStrategy, StrategyResult, make_strategy
+from .kinds import STABILIZERS, STRATEGY_ALIASES, auto_stabilizer, default_strategy, kind_strategy_options, kind_tracker
+from .strategies import STRATEGIES, QueryContext, QueryStrategy, StrategyResult, make_strategy
 
 __all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES", "STRATEGY_ALIASES", "STABILIZERS", "default_strategy",
            "auto_stabilizer", "kind_tracker"]
-
-#: Older names of strategies (``active`` was the paper's rule).
-STRATEGY_ALIASES = {"active": "paper"}
-#: How the stabilising tracker's covariance is set: the LQR's own (``fixed``) or
-#: fitted to the demonstrations' residuals every refit (``calibrated``, :class:`models.poe.CalibratedTracker`).
-STABILIZERS = ("auto", "calibrated", "fixed")
-
 
 class World(Protocol):
     """What the loop needs from a simulated task (e.g. ``robot.point2d.world.Point2DWorld``).
@@ -65,49 +58,6 @@ class World(Protocol):
     # rollout (``planner.strategies.PlanningModel``) for rollout-aware strategies and the monitor;
     # optional: ``random_starts(rng, n, n_jobs) -> (n, D)``, ``n`` of ``random_start``'s draws at once
     # (the same starts and the same ``rng`` state after), computed on ``n_jobs`` processes
-
-
-#: The default of a world without a planning model (measured on the Panda, README: the
-#: paper's rule fell from 0.36 / 0.38 to 0.04 / 0.06 held-out success over 5 rounds, random
-#: stayed at 0.44 / 0.28).
-DEFAULT_WITHOUT_MODEL = "random"
-
-
-def default_strategy(world) -> str:
-    """The world's own measured default (``world.defaults["strategy"]``) if it names one; else
-    :data:`planner.strategies.DEFAULT_STRATEGY` where the world (or its class) has a planning model,
-    else :data:`DEFAULT_WITHOUT_MODEL`."""
-    own = (getattr(world, "defaults", None) or {}).get("strategy")
-    if own is not None:
-        return own
-    has_model = callable(getattr(world, "planning_model", None))
-    return DEFAULT_STRATEGY if has_model or not STRATEGIES[DEFAULT_STRATEGY].needs_model else DEFAULT_WITHOUT_MODEL
-
-
-def kind_strategy_options(world, strategy, options: dict | None = None) -> dict:
-    """``options`` with the world kind's candidate count (``world.defaults["n_candidates"]``) added where the
-    strategy, given by name, takes ``n_candidates`` and the options do not set it."""
-    options = dict(options or {})
-    count = (getattr(world, "defaults", None) or {}).get("n_candidates")
-    if (count is not None and isinstance(strategy, str) and "n_candidates" not in options
-            and strategy in STRATEGIES and "n_candidates" in inspect.signature(STRATEGIES[strategy]).parameters):
-        options["n_candidates"] = count  # the kind's count unless given
-    return options
-
-
-def kind_tracker(base, defaults) -> CalibratedTracker:
-    """The (unfitted) :class:`~models.poe.CalibratedTracker` of a task kind around ``base``: its ``defaults``'
-    ``tracker_anchor`` (``None`` when absent) and ``tracker_axes`` (``"isotropic"`` when absent)."""
-    return CalibratedTracker(base, anchor=defaults.get("tracker_anchor"), axes=defaults.get("tracker_axes", "isotropic"))
-
-
-def auto_stabilizer(model, policy, calibrated, fixed, starts) -> tuple[str, dict[str, float]]:
-    """``--stabilizer auto``'s choice: ``("calibrated" | "fixed", rates)``, the tracker whose product of
-    experts with ``policy`` the planning ``model`` predicts to succeed from more of ``starts``
-    (``rates``: each one's predicted success; a tie keeps the calibrated one)."""
-    rates = {name: float(np.mean(model.simulate(ProductOfExperts(policy, tracker), starts).success))
-             for name, tracker in (("calibrated", calibrated), ("fixed", fixed))}
-    return ("fixed" if rates["fixed"] > rates["calibrated"] else "calibrated"), rates
 
 
 @dataclass(frozen=True)
