@@ -127,9 +127,12 @@ def vi_report(name: str, ours: dict, target: Target, box, k: int, n_draws: int, 
     label = f"VI Adam, {vi['steps']} steps" + ("" if vi["reached"] else f" (cap {max_seconds:g} s, not reached)")
     print(f"  {label:<44} {vi['seconds']:>8.3f} {vi['kl']:>15.4f} {fresh_kl(vi['q'], target, p):>14.4f}")
     ratio = vi["seconds"] / c.seconds
-    print(f"  ours is {ratio:.1f}x faster" + ("" if vi["reached"] else " (at least)") + " at "
-          + ("equal or lower" if c.kl <= vi["kl"] else "HIGHER") + " KL on the fixed draws; target >= 10x: "
-          + ("MET" if ratio >= 10 and c.kl <= vi["kl"] else "NOT MET"))
+    # VI stops at the first check where its KL is at most ours: then both reached the same KL
+    # and the ratio is the time to it; otherwise VI ran to the cap and ours must be lower.
+    same_or_lower = vi["reached"] or c.kl <= vi["kl"]
+    print(f"  ours is {ratio:.1f}x faster" + (" to the same KL" if vi["reached"] else " (at least)") + " at "
+          + ("equal or lower" if same_or_lower else "HIGHER") + " KL on the fixed draws; target >= 10x: "
+          + ("MET" if ratio >= 10 and same_or_lower else "NOT MET"))
     print()
 
 

@@ -357,19 +357,26 @@ class GaussianMixture:
             )
         cov = self.covariances
         # Work with Σ_k + Σ_s once: Σ' = Σ_k (Σ_k + Σ_s)⁻¹ Σ_s, μ' = μ_k + Σ_k (Σ_k + Σ_s)⁻¹ (μ_s - μ_k).
+        # One solve with (Σ_k + Σ_s) for both right-hand sides [μ_s - μ_k, Σ_s]; the Mahalanobis
+        # term of the weights is (μ_s - μ_k)ᵀ (Σ_k + Σ_s)⁻¹ (μ_s - μ_k) from the same solve, the
+        # log-determinant from the Cholesky factor (which also checks positive definiteness).
         tot = cov + sig_s[..., None, :, :]
         chol = _cholesky(tot, "Σ_k + Σ_s")
         diff = mu_s[..., None, :] - self._means
-        sol_diff = np.linalg.solve(tot, diff[..., None])[..., 0]
+        batch = np.broadcast_shapes(tot.shape[:-2], diff.shape[:-1])
+        rhs = np.concatenate([np.broadcast_to(diff[..., None], batch + (d, 1)),
+                              np.broadcast_to(sig_s[..., None, :, :], batch + (d, d))], axis=-1)
+        sol = np.linalg.solve(np.broadcast_to(tot, batch + (d, d)), rhs)
+        sol_diff, sol_s = sol[..., 0], sol[..., 1:]
         means = self._means + np.einsum("...kij,...kj->...ki", cov, sol_diff)
-        sol_s = np.linalg.solve(tot, np.broadcast_to(sig_s[..., None, :, :], tot.shape))
         covs = cov @ sol_s
         covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
         # A batched expert on an unbatched mixture: give every batch element its covariances.
         covs = np.broadcast_to(covs, means.shape + (d,))
-        maha, logdet = _maha_logdet(diff[..., None, :], chol)
+        maha = np.einsum("...ki,...ki->...k", diff, sol_diff)
+        logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
         with np.errstate(divide="ignore"):
-            logw = np.log(self._weights) + gaussian_logpdf(maha[..., 0], logdet, d)
+            logw = np.log(self._weights) + gaussian_logpdf(maha, logdet, d)
         w = np.exp(logw - logsumexp(logw, axis=-1, keepdims=True))
         return GaussianMixture(w, means, covs, validate=False)
 

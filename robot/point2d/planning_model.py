@@ -87,7 +87,11 @@ class PointPlanningModel:
         batch = RolloutBatch(starts, 2, VERDICTS, max_time, task.dt)
         X, h, a = batch.states, self.substep, self.alpha
         V = np.zeros_like(X)
-        paths = [[x.copy()] for x in X] if record else None
+        # Visited states by step: a start runs from step 0 until it stops, so its path is
+        # the first steps + 1 rows of its column.
+        trail = np.full((batch.n_steps + 1,) + X.shape, np.nan) if record else None
+        if record:
+            trail[0] = X
         goal, tol, lim = task.goal_position, task.goal_tolerance, task.rollout.max_speed
         lo, hi = task.low, task.high
         for _ in range(batch.n_steps):
@@ -107,10 +111,10 @@ class PointPlanningModel:
             X[idx], V[idx] = x, v
             batch.steps[idx] += 1
             if record:
-                for j, i in enumerate(idx):
-                    paths[i].append(x[j].copy())
+                trail[batch.steps[idx], idx] = x
             rest = batch.stop(idx, contact, "collision")
             batch.stop(rest, ~np.all((X[rest] >= lo) & (X[rest] <= hi), axis=1), "left region")
         idx = batch.running()
         batch.stop(idx, np.linalg.norm(X[idx] - goal, axis=1) <= tol, "success")
-        return batch.outcomes(paths=tuple(np.array(p) for p in paths) if record else None)
+        paths = tuple(trail[: batch.steps[i] + 1, i].copy() for i in range(len(X))) if record else None
+        return batch.outcomes(paths=paths)

@@ -40,6 +40,8 @@ that names the offending key.
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import asdict, dataclass, field
 from typing import Any, ClassVar
 
@@ -80,7 +82,9 @@ def box_signed_distance(x: np.ndarray, centers: np.ndarray, half_sizes: np.ndarr
         ``(N, M)`` signed distances.
     """
     q = np.abs(np.asarray(x)[:, None, :] - centers) - half_sizes
-    return np.sqrt(np.sum(np.maximum(q, 0.0) ** 2, axis=-1)) + np.minimum(q.max(axis=-1), 0.0)
+    qx, qy = q[..., 0], q[..., 1]
+    ox, oy = np.maximum(qx, 0.0), np.maximum(qy, 0.0)
+    return np.sqrt(ox * ox + oy * oy) + np.minimum(np.maximum(qx, qy), 0.0)
 
 
 @dataclass(frozen=True)
@@ -278,9 +282,17 @@ class Point2DTask:
         pts, single = _points(x)
         d = np.zeros((len(pts), 0))
         if self.obstacles:
-            d = box_signed_distance(pts, np.array([o.center for o in self.obstacles]),
-                                    np.array([o.half_size for o in self.obstacles]))
+            d = box_signed_distance(pts, *self._obstacle_arrays)
         return d[0] if single else d
+
+    @functools.cached_property
+    def _obstacle_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The obstacles' centres and half sizes, ``(M, 2)`` each (read-only)."""
+        centers = np.array([o.center for o in self.obstacles], dtype=float).reshape(-1, 2)
+        halves = np.array([o.half_size for o in self.obstacles], dtype=float).reshape(-1, 2)
+        centers.setflags(write=False)
+        halves.setflags(write=False)
+        return centers, halves
 
     def clearance(self, x: np.ndarray) -> np.ndarray | float:
         r"""Distance to the nearest obstacle, :math:`\min_j d_j(x)` (``+inf`` without obstacles).
