@@ -376,15 +376,21 @@ def main(argv=None) -> int:
     runs = [one_repeat(task, world, demos, args) for _ in range(repeats)]
     report(task, args, runs, demo_seconds, len(demos))
     if args.strategies:
+        whole = {k: statistics.median(r["timings"][k] for r in runs) for k in ("warm_fit", "warm_total")}
         for jobs in (int(j) for j in args.strategy_jobs.split(",") if j.strip()):
-            strategy_table(world, [n.strip() for n in args.strategies.split(",") if n.strip()], max(repeats, 3), jobs)
+            strategy_table(world, [n.strip() for n in args.strategies.split(",") if n.strip()], max(repeats, 3), jobs,
+                           whole)
     return 0
 
 
-def strategy_table(world, names: list[str], repeats: int, jobs: int = 1) -> None:
+def strategy_table(world, names: list[str], repeats: int, jobs: int = 1, whole: dict | None = None) -> None:
     """Median seconds of each strategy's ``query`` (k = 1) on the loop's initial model, against the warm
     paper plan of the same learner (the plan of the first round is the cold one and is left out), both
-    with the learner's ``n_jobs = jobs`` (the multistart's processes; the planning model's rollouts)."""
+    with the learner's ``n_jobs = jobs`` (the multistart's processes; the planning model's rollouts).
+
+    With ``whole`` (the stage table's medians ``warm_fit`` and ``warm_total``) also the whole query of a
+    round: the strategy's query plus the policy refit, against the paper's whole warm query
+    (refit + q fit + multistart + select) of round 2."""
     from planner.loop import ActiveLearner, kind_strategy_options
     from planner.strategies import make_strategy
 
@@ -396,9 +402,11 @@ def strategy_table(world, names: list[str], repeats: int, jobs: int = 1) -> None
         learner.plan()
         plan.append(time.perf_counter() - t)
     base = float(np.median(plan))
+    extra = (f" whole query: + refit {whole['warm_fit']:.3f} s, × paper's whole warm query ({whole['warm_total']:.3f} s) |"
+             if whole else "")
     print(f"\n| strategy query (initial model, k = 1, n_jobs = {jobs}) | median s | range | × warm paper plan "
-          f"({base:.3f} s) |")
-    print("|---|---|---|---|")
+          f"({base:.3f} s) |" + extra)
+    print("|---|---|---|---|" + ("---|" if whole else ""))
     for name in names:
         strategy, times = make_strategy(name, **kind_strategy_options(world, name)), []
         for _ in range(repeats):
@@ -407,7 +415,8 @@ def strategy_table(world, names: list[str], repeats: int, jobs: int = 1) -> None
             strategy.query(context, k=1)
             times.append(time.perf_counter() - t)
         med = float(np.median(times))
-        print(f"| {name} | {med:.3f} | {min(times):.3f}–{max(times):.3f} | {med / base:.2f} |")
+        cell = f" {(med + whole['warm_fit']) / whole['warm_total']:.2f} |" if whole else ""
+        print(f"| {name} | {med:.3f} | {min(times):.3f}–{max(times):.3f} | {med / base:.2f} |" + cell)
 
 
 if __name__ == "__main__":
