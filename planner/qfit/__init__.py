@@ -23,7 +23,7 @@ The estimate is deterministic and smooth in (μ, L, logits), so IPOPT (or
 L-BFGS-B) solves it. Its value and gradient are the closed form of
 :class:`~planner.qfit.mixture_kl.MixtureKL` on the target's values and gradients at the
 draws, in both modes. The exact mode's IPOPT NLP (numpy callbacks,
-:mod:`~planner.qfit.callbacks`) is built once per :class:`ReverseKLFit` and reused by
+:mod:`planner.nlp_callbacks`) is built once per :class:`ReverseKLFit` and reused by
 every :meth:`ReverseKLFit.fit`, which sets the target's parameters ``p`` first (warm
 start: pass the previous ``q`` as ``init``). Each fit has two phases: (1) weights
 frozen at the initial ones (logits fixed through ``lbx = ubx``), so components
@@ -45,7 +45,7 @@ Two optimisers, by ``hessian``:
   density's by the complex step on its closed-form gradient — then a cheap quadratic
   surrogate differentiated in the mixture parameters by CasADi). It replaced the expanded SX
   graph of the whole objective and its Hessian (same values, gradients and Hessians to 1e-14,
-  the same iterates; reach2d q fit 2.1 s → 0.75 s, see README).
+  the same iterates; reach2d q fit 2.43 s → 0.59 s, see README).
   A solve ending with one of :data:`ACCEPTABLE_STATUSES`
   (``Solve_Succeeded``, ``Solved_To_Acceptable_Level``,
   ``Maximum_Iterations_Exceeded``, ``Search_Direction_Becomes_Too_Small``)
@@ -66,33 +66,27 @@ Either way a phase keeps the better of its start and end point (so
 ``kl_history`` never increases), the status is recorded in
 :attr:`QFitResult.status`, and a non-finite objective at the solution raises.
 
-Measured on the query targets (``bench/bench_query.py``; CPU seconds on a
-shared 2-core machine):
+Measured (README, "One query", session 9; idle 2-core machine):
 
-* 2-D task (K = 6, N = 8, 8 policy components): exact, 81 iterations,
-  0.51 s cold (CasADi's own Hessian of the expanded NLP: 1.15 s for the same
-  iterates, its construction 3.1 s against 0.5 s). L-BFGS-B (200 + 200) ends in
-  a worse local optimum there (KL 1.83 against 1.60, 0.28 s) but in a better
-  one on the synthetic 2-D target of ``bench/bench_qfit.py`` (0.44 against
-  1.17): which local optimum each reaches depends on the target; exact
-  Newton converges in fewer, costlier iterations.
-* Panda (D = 7, K = 10, N = 8, 20 policy components, a 50k-instruction
-  target): with the vectorised ``batch_log_target`` on 2 threads one
-  objective-and-gradient call takes ≈ 7 ms; 30 + 30 L-BFGS-B iterations
-  take 0.8 s (``bench/bench_qfit.py``: 0.67 s, against 0.89 s on one thread
-  and 1.82 s for the point function mapped over the draws and expanded, whose
-  construction takes 12.1 s against 2.4 s) and reach KL -18.7 (IPOPT's limited-memory mode: -15.7 in
-  2.9 s; 100 + 100 L-BFGS-B iterations: -20.3). The exact Hessian would cost
-  ≈ 4 ms per draw. Hence the budget :data:`DEFAULT_MAX_ITER` and warm
-  starts (the optimisation continues across active-learning iterations).
+* reach2d (K = 6, N = 8, 20 policy components of which 7 in use): exact, 82 iterations,
+  0.59 s cold (the expanded SX graph of the objective and its Hessian it replaced: 2.43 s for
+  the same iterates). L-BFGS-B ends in a worse local optimum there (KL 1.86 against 1.61)
+  but in a better one on the synthetic 2-D target of ``bench/bench_qfit.py`` (0.44 against
+  1.17): which local optimum each reaches depends on the target; exact Newton converges in
+  fewer, costlier iterations.
+* Panda (D = 7, K = 10, N = 8, 40 policy components): 30 + 30 L-BFGS-B iterations in
+  0.66 s (1.56 s before the information density dropped its padding components). The exact
+  Hessian would cost a D × D Hessian per draw through the feature map. Hence the budget
+  :data:`DEFAULT_MAX_ITER` and warm starts (the optimisation continues across
+  active-learning iterations).
 
 ``hessian="auto"`` uses the exact Hessian up to :data:`AUTO_EXACT_MAX_DIM`
 dimensions (and when the target has second derivatives) and L-BFGS-B above.
 Modules: :mod:`~planner.qfit.layout` (the decision vector and its bounds),
 :mod:`~planner.qfit.draws` (the fixed standardised draws),
-:mod:`~planner.qfit.objective` (the fixed-draw KL's mixture terms as a CasADi graph and the chain-rule Hessian),
+:mod:`~planner.qfit.objective` (the fixed-draw KL's mixture terms as a CasADi graph and the chain-rule Hessian;
+the exact mode's IPOPT functions are callbacks of :mod:`planner.nlp_callbacks`),
 :mod:`~planner.qfit.mixture_kl` (the fixed-draw KL and its gradient in closed form, for both modes),
-:mod:`~planner.qfit.callbacks` (the exact mode's IPOPT functions as CasADi callbacks on numpy),
 :mod:`~planner.qfit.checks` (validation of the arguments),
 :mod:`~planner.qfit.solvers` (one IPOPT or L-BFGS-B phase),
 :mod:`~planner.qfit.result` (:class:`QFitResult`) and :mod:`~planner.qfit.fit`

@@ -38,7 +38,7 @@ class ReverseKLFit:
 
     The objective above (variables ``w = [μ, chol, logits]``, parameter ``p``) is
     evaluated in closed form on the target at the draws; for the exact Hessian its
-    IPOPT solver (numpy callbacks, :mod:`planner.qfit.callbacks`) is built once here;
+    IPOPT solver (numpy callbacks, :mod:`planner.nlp_callbacks`) is built once here;
     :meth:`fit` only solves.
 
     Args:
