@@ -24,6 +24,8 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from models.errors import InvalidInputError
+
 __all__ = ["HessianCallback", "ObjectiveCallback", "Parameters"]
 
 
@@ -39,7 +41,12 @@ class Parameters:
         self.value = np.zeros(self.n_params)
 
     def set(self, p: np.ndarray) -> None:
-        self.value = np.asarray(p, dtype=float).reshape(self.n_params).copy()
+        """Hold ``p`` (a copy); it must have ``n_params`` finite entries."""
+        p = np.asarray(p, dtype=float).ravel()
+        if p.size != self.n_params or not np.all(np.isfinite(p)):
+            raise InvalidInputError(f"the target's parameters must be {self.n_params} finite numbers, got {p.size}"
+                                    + ("" if p.size != self.n_params else " with NaN or infinity"))
+        self.value = p.copy()
 
 
 class _Cache:

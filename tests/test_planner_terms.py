@@ -525,3 +525,18 @@ def test_query_numpy_hessian_equals_casadis(policy_xu, monkeypatch):
     for a, b in zip(numpy_solver.solve(starts), casadi_solver.solve(starts)):
         np.testing.assert_allclose(a.x, b.x, atol=1e-7)
         assert a.status == b.status
+
+
+def test_query_numpy_hessian_names_bad_parameters(policy_xu, monkeypatch):
+    import planner.multistart as ms
+
+    target = Target([InformationDensity(policy_xu), RegionPrior([-1, -1], [1, 1])], dim=2)
+    monkeypatch.setattr(ms, "NUMPY_HESSIAN_MIN_INSTRUCTIONS", 0)
+    solver = MultiStartSolver(target, [], [-2, -2], [2, 2])
+    p = target.parameters()
+    with pytest.raises(InvalidInputError, match=f"must be {p.size} finite numbers, got {p.size - 1}"):
+        solver.solve([[0.0, 0.0]], p[:-1])
+    bad = p.copy()
+    bad[0] = np.nan
+    with pytest.raises(InvalidInputError, match="NaN or infinity"):
+        solver.solve([[0.0, 0.0]], bad)
