@@ -52,8 +52,12 @@ def _maha_logdet(diff: np.ndarray, chol: np.ndarray) -> tuple[np.ndarray, np.nda
     linv = np.linalg.inv(chol)
     y = np.einsum("...ij,...nj->...ni", linv, diff)
     maha = np.einsum("...ni,...ni->...n", y, y)
-    logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
-    return maha, logdet
+    return maha, _logdet(chol)
+
+
+def _logdet(chol: np.ndarray) -> np.ndarray:
+    """``log|Σ| = 2 Σ_i log L_ii`` from the lower Cholesky factor ``(..., D, D)``."""
+    return 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
 
 
 def gaussian_logpdf(maha: np.ndarray, logdet: np.ndarray, dim: int) -> np.ndarray:
@@ -374,9 +378,8 @@ class GaussianMixture:
         # A batched expert on an unbatched mixture: give every batch element its covariances.
         covs = np.broadcast_to(covs, means.shape + (d,))
         maha = np.einsum("...ki,...ki->...k", diff, sol_diff)
-        logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
         with np.errstate(divide="ignore"):
-            logw = np.log(self._weights) + gaussian_logpdf(maha, logdet, d)
+            logw = np.log(self._weights) + gaussian_logpdf(maha, _logdet(chol), d)
         w = np.exp(logw - logsumexp(logw, axis=-1, keepdims=True))
         return GaussianMixture(w, means, covs, validate=False)
 

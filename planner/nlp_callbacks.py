@@ -57,11 +57,11 @@ class _Cache:
         self._key: tuple[np.ndarray, np.ndarray] | None = None
         self._value: tuple[float, np.ndarray] | None = None
 
-    def __call__(self, w: np.ndarray) -> tuple[float, np.ndarray]:
+    def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         key, p = self._key, self.params.value
-        if key is None or key[1] is not p or not np.array_equal(key[0], w):
-            f, g = self.fg(w, p)
-            self._key, self._value = (w.copy(), p), (float(f), np.asarray(g, dtype=float).reshape(-1))
+        if key is None or key[1] is not p or not np.array_equal(key[0], x):
+            f, g = self.fg(x, p)
+            self._key, self._value = (x.copy(), p), (float(f), np.asarray(g, dtype=float).reshape(-1))
         return self._value
 
 

@@ -395,12 +395,19 @@ def test_information_density_closed_form_gradient_equals_casadi_and_finite_diffe
     np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-6)
 
 
-def test_information_density_closed_form_with_many_actions_and_padding():
-    """Du = 9 (two product blocks in the log-determinant) and a policy with fewer components than the term's."""
+@pytest.fixture
+def many_actions():
+    """``(term, rng)``: the information density of a Dx = 3, Du = 9 policy with fewer components than the
+    term's, and the generator that drew its data (the tests draw their query points from it next)."""
     rng = np.random.default_rng(2)
     X = rng.uniform(-1, 1, (200, 3))
     U = np.column_stack([np.sin((i + 1) * X[:, i % 3]) for i in range(9)]) + 0.05 * rng.normal(size=(200, 9))
-    term = InformationDensity(BGMMPolicy(6, random_state=0).fit(X, U))
+    return InformationDensity(BGMMPolicy(6, random_state=0).fit(X, U)), rng
+
+
+def test_information_density_closed_form_with_many_actions_and_padding(many_actions):
+    """Du = 9 (two product blocks in the log-determinant) and a policy with fewer components than the term's."""
+    term, rng = many_actions
     Xq = rng.uniform(-1.5, 1.5, (3, 25))
     value, grad = term.value_and_gradient(Xq, term.parameters())
     ref_value, ref_grad = _casadi_value_and_gradient(term, Xq)
@@ -437,12 +444,9 @@ def test_information_density_complex_step_hessian_equals_casadi(policy_xu, part)
     np.testing.assert_allclose(hess, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
 
 
-def test_information_density_hessian_with_many_actions_and_padding():
+def test_information_density_hessian_with_many_actions_and_padding(many_actions):
     """Du = 9, Dx = 3: the complex step through the blocked log-determinant, against CasADi."""
-    rng = np.random.default_rng(2)
-    X = rng.uniform(-1, 1, (200, 3))
-    U = np.column_stack([np.sin((i + 1) * X[:, i % 3]) for i in range(9)]) + 0.05 * rng.normal(size=(200, 9))
-    term = InformationDensity(BGMMPolicy(6, random_state=0).fit(X, U))
+    term, rng = many_actions
     Xq = rng.uniform(-1.5, 1.5, (3, 12))
     _, _, hess = term.value_gradient_hessian(Xq, term.parameters())
     ref = _casadi_hessians(term, Xq)

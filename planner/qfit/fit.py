@@ -237,7 +237,7 @@ class ReverseKLFit:
         d = self.dim
 
         def target_fgh(X: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, ...]:
-            f, g, h = fgh(X, p) if self.n_params else fgh(X, np.zeros(0))
+            f, g, h = fgh(X, p)
             n = X.shape[1]
             return (np.asarray(f, dtype=float).reshape(-1), np.asarray(g, dtype=float),
                     np.asarray(h, dtype=float).reshape(d, d, n, order="F"))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from models._validation import logsumexp
+
 from .layout import LOG_2PI, Layout
 
 __all__ = ["MixtureKL"]
@@ -66,8 +68,8 @@ class MixtureKL:
 
     def _log_q_terms(self, w: np.ndarray, X: np.ndarray):
         means, lower, log_diag, logits = self.factors(w)
-        k, d = self.k, self.d
-        log_pi = logits - _logsumexp(logits[:, None])[0]
+        d = self.d
+        log_pi = logits - logsumexp(logits)
         # L_j⁻¹ of every component at once (triangular, D ≤ a few dozen): z_j = L_j⁻¹ (x - μ_j).
         inv = np.linalg.inv(lower)
         z = np.einsum("jde,en->jdn", inv, X) - np.einsum("jde,je->jd", inv, means)[:, :, None]
@@ -76,7 +78,7 @@ class MixtureKL:
         sq = np.einsum("jdn,jdn->jn", z, z)
         sq[own] = self._own_sq_tiled[own]
         t = (log_pi - np.sum(log_diag, axis=1) - 0.5 * d * LOG_2PI)[:, None] - 0.5 * sq
-        log_q = _logsumexp(t)
+        log_q = logsumexp(t, axis=0)
         return means, inv, log_pi, z, own, t, log_q
 
     def value(self, w: np.ndarray, f: np.ndarray) -> float:
@@ -119,8 +121,3 @@ class MixtureKL:
         grad[lay.logits] = d_logits
         return kl, grad
 
-
-def _logsumexp(t: np.ndarray) -> np.ndarray:
-    """``log Σ_rows exp(t)`` per column, shifted by the column's maximum."""
-    top = np.max(t, axis=0)
-    return top + np.log(np.sum(np.exp(t - top), axis=0))

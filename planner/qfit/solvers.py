@@ -30,7 +30,7 @@ def ipopt_phase(
     """IPOPT from ``w0`` within ``[lbx, ubx]``; returns ``(w, iterations, status)``.
 
     The NLP has no parameters (the q fit's callbacks read the target's from
-    :class:`~planner.qfit.callbacks.Parameters`).
+    :class:`~planner.nlp_callbacks.Parameters`).
 
     Raises:
         SolverError: the status is not one of :data:`ACCEPTABLE_STATUSES`.

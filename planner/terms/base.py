@@ -84,8 +84,9 @@ class Term(ABC):
         if n not in cache:
             x = ca.SX.sym("x", dx)
             ps = ca.SX.sym("p", self.n_params)
-            hess, grad = ca.hessian(self.expression(x, ps), x)
-            point = ca.Function("term_fgh", [x, ps], [self.expression(x, ps), grad, ca.reshape(hess, dx * dx, 1)])
+            expr = self.expression(x, ps)
+            hess, grad = ca.hessian(expr, x)
+            point = ca.Function("term_fgh", [x, ps], [expr, grad, ca.reshape(hess, dx * dx, 1)])
             cache[n] = point.map(n)
         value, grad, hess = cache[n](X, np.asarray(p, dtype=float).reshape(-1))
         return (np.asarray(value, dtype=float).reshape(-1), np.asarray(grad, dtype=float).reshape(dx, n),

@@ -67,11 +67,13 @@ class RegionPrior(Term):
 
     def log_density(self, X) -> np.ndarray:
         """``log p_sim`` at the rows of ``X (N, D)`` (numpy; the same formula)."""
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        d = X[:, None, :] - self.means[None]
-        logn = (-0.5 * np.sum(d * d / self.vars[None], axis=2)
-                - 0.5 * np.sum(np.log(2 * np.pi * self.vars), axis=1)[None] + self.log_weights[None])
-        return np.logaddexp.reduce(logn, axis=1)
+        return np.logaddexp.reduce(self._box_terms(np.atleast_2d(np.asarray(X, dtype=float)).T), axis=0)
+
+    def _box_terms(self, X: np.ndarray) -> np.ndarray:
+        """``log w_b + log N_b(x)`` for every box and column of ``X (D, N)``: ``(B, N)``."""
+        d = X[None] - self.means[:, :, None]  # (B, D, N)
+        return (-0.5 * np.sum(d * d / self.vars[:, :, None], axis=1)
+                - 0.5 * np.sum(np.log(2 * np.pi * self.vars), axis=1)[:, None] + self.log_weights[:, None])
 
     def expression(self, x, p):
         parts = []
@@ -100,8 +102,7 @@ class RegionPrior(Term):
     def _derivatives(self, X, hessian: bool):
         X = np.asarray(X, dtype=float)
         a = -(X[None] - self.means[:, :, None]) / self.vars[:, :, None]  # (B, D, N)
-        logn = (-0.5 * np.sum(a * a * self.vars[:, :, None], axis=1)
-                - 0.5 * np.sum(np.log(2 * np.pi * self.vars), axis=1)[:, None] + self.log_weights[:, None])
+        logn = self._box_terms(X)
         top = np.max(logn, axis=0)
         e = np.exp(logn - top)
         total = np.sum(e, axis=0)
