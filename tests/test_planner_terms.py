@@ -471,6 +471,11 @@ def test_target_value_gradient_hessian_sums_every_term_kind(policy_xu):
     np.testing.assert_allclose(value, target.evaluate(X), rtol=0, atol=1e-10)
     np.testing.assert_allclose(grad, target.gradient(X).T, rtol=0, atol=1e-10 * max(1.0, np.abs(grad).max()))
     np.testing.assert_allclose(hess, ref, rtol=0, atol=1e-10 * max(1.0, np.abs(ref).max()))
+    # The mapped term's chain rule, by central differences of the summed numpy gradients (bound 1e-6 relative).
+    h = 1e-6
+    fd = np.stack([(target.value_and_gradient(X.T + h * e[:, None], p)[1]
+                    - target.value_and_gradient(X.T - h * e[:, None], p)[1]) / (2 * h) for e in np.eye(2)], axis=1)
+    np.testing.assert_allclose(hess, fd, rtol=0, atol=1e-6 * max(1.0, np.abs(fd).max()))
 
 
 def test_target_value_and_gradient_equals_casadi_for_every_term_kind(policy_xu):
@@ -502,6 +507,15 @@ def test_region_prior_closed_forms_equal_casadi(boxes):
     np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-10)
     np.testing.assert_allclose(hess, _casadi_hessians(term, X), rtol=0, atol=1e-10)
     np.testing.assert_allclose(term.value_and_gradient(X, np.zeros(0))[1], grad, rtol=0, atol=0)
+    # Central differences of the values and of the gradients (bound 1e-6 relative).
+    h = 1e-5
+    steps = [h * e[:, None] for e in np.eye(3)]
+    fd_grad = np.stack([(term.value_and_gradient(X + s, None)[0] - term.value_and_gradient(X - s, None)[0]) / (2 * h)
+                        for s in steps])
+    fd_hess = np.stack([(term.value_and_gradient(X + s, None)[1] - term.value_and_gradient(X - s, None)[1]) / (2 * h)
+                        for s in steps], axis=1)
+    np.testing.assert_allclose(grad, fd_grad, rtol=0, atol=1e-6 * max(1.0, np.abs(fd_grad).max()))
+    np.testing.assert_allclose(hess, fd_hess, rtol=0, atol=1e-6 * max(1.0, np.abs(fd_hess).max()))
 
 
 def test_query_numpy_hessian_equals_casadis(policy_xu, monkeypatch):
