@@ -77,3 +77,35 @@ def test_bad_input():
     with pytest.raises(InvalidInputError, match="Point2DTask"):
         PointPlanningModel("reach2d")
     assert VERDICTS[0] == "success"
+
+
+class _Beyond:
+    """Commands ``factor`` x the task's speed limit on each axis, towards the goal's quadrant."""
+
+    def __init__(self, task, factor: float):
+        self.goal, self.u = task.goal_position, factor * task.rollout.max_speed
+
+    def predict(self, X):
+        return self.u * np.sign(self.goal - X)
+
+
+@pytest.mark.parametrize("gain", [1.0, 0.7])
+def test_commands_beyond_the_speed_limit_are_clipped_as_mujoco_clips_them(gain):
+    """A policy that commands 3x the limit: the model's paths are MuJoCo's, and no period moves faster
+    than the task's limit (``[rollout] max_speed``, times the realised gain) allows."""
+    import dataclasses
+
+    from robot.tasks.point2d import SimulatorConfig
+
+    task = dataclasses.replace(load_task("reach2d"), simulator=SimulatorConfig(actuator_gain=gain))
+    policy = _Beyond(task, 3.0)
+    starts = np.array([[-0.9, -0.9], [0.9, 0.9], [0.0, -0.9], [0.6, 0.0]])
+    out = PointPlanningModel.of_simulator(task).simulate(policy, starts, record=True)
+    for i, s in enumerate(starts):
+        real = rollout(task, policy, s)
+        assert out.reasons()[i] == real.reason
+        np.testing.assert_allclose(out.paths[i][:-1], real.states[:-1], atol=1e-9)
+        step = np.abs(np.diff(out.paths[i], axis=0))
+        limit = gain * task.rollout.max_speed * task.dt
+        assert np.all(step <= limit + 1e-12)
+        assert np.max(step) > 0.9 * limit  # the clip is reached: the test bites

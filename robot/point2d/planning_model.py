@@ -27,7 +27,7 @@ import numpy as np
 
 from models.errors import InvalidInputError
 from robot.demonstration import Outcomes, RolloutBatch
-from robot.point2d.scene import MAX_TIMESTEP, POINT_RADIUS
+from robot.point2d.scene import MAX_TIMESTEP, POINT_RADIUS, actuation_noise
 from robot.tasks.point2d import Point2DTask
 
 __all__ = ["VERDICTS", "Outcomes", "PointPlanningModel"]
@@ -39,22 +39,26 @@ VERDICTS = ("success", "collision", "left region", "timeout", "invalid action")
 class PointPlanningModel:
     """Batched closed-form rollouts of a policy on a :class:`Point2DTask`.
 
-    The dynamics are the task's nominal ones (``[dynamics]``: the servo rate ``k_v / m``), never the
-    simulator's: a task whose ``[simulator]`` differs is a world the model does not know.
-    :meth:`of_simulator` is the model of that world itself (an evaluator, not for strategies).
+    The dynamics are the task's nominal ones (``[dynamics]``: the servo rate ``k_v / m``; no gain, no
+    noise), never the simulator's: a task whose ``[simulator]`` differs is a world the model does not
+    know. :meth:`of_simulator` is the model of that world itself (an evaluator, not for strategies).
 
     Args:
         task: the task (its region, goal, rectangles, ``dt``, rollout limits and nominal dynamics).
         servo_rate: the servo rate to model (default: the task's nominal ``dynamics.servo_rate``).
         actuator_gain: the realised fraction of each (clipped) command (default 1).
+        actuation_noise: whether the realised commands carry the ``[simulator]``'s actuation noise
+            (the same sequence per start as MuJoCo's, :func:`robot.point2d.scene.actuation_noise`).
     """
 
-    def __init__(self, task: Point2DTask, *, servo_rate: float | None = None, actuator_gain: float = 1.0):
+    def __init__(self, task: Point2DTask, *, servo_rate: float | None = None, actuator_gain: float = 1.0,
+                 actuation_noise: bool = False):
         if not isinstance(task, Point2DTask):
             raise InvalidInputError(f"PointPlanningModel needs a Point2DTask, got {type(task).__name__}")
         rate = task.dynamics.servo_rate if servo_rate is None else float(servo_rate)
         if not (math.isfinite(rate) and rate > 0 and math.isfinite(actuator_gain) and actuator_gain > 0):
             raise InvalidInputError(f"servo_rate and actuator_gain must be finite and > 0, got {rate}, {actuator_gain}")
+        self.noisy = bool(actuation_noise) and task.simulator.actuation_noise > 0
         self.task = task
         self.n_substeps = max(1, math.ceil(task.dt / MAX_TIMESTEP - 1e-9))
         self.substep = task.dt / self.n_substeps
@@ -63,9 +67,10 @@ class PointPlanningModel:
 
     @classmethod
     def of_simulator(cls, task: Point2DTask) -> PointPlanningModel:
-        """The model of the simulated world, with ``[simulator]``'s servo rate and actuator gain (what a
-        mismatched evaluator judges by; a strategy must use the nominal model)."""
-        return cls(task, servo_rate=task.simulated_servo_rate, actuator_gain=task.simulator.actuator_gain)
+        """The model of the simulated world, with ``[simulator]``'s servo rate, actuator gain and actuation
+        noise (what a mismatched evaluator judges by; a strategy must use the nominal model)."""
+        return cls(task, servo_rate=task.simulated_servo_rate, actuator_gain=task.simulator.actuator_gain,
+                   actuation_noise=True)
 
     @property
     def low(self) -> np.ndarray:
@@ -103,6 +108,8 @@ class PointPlanningModel:
         batch = RolloutBatch(starts, 2, VERDICTS, max_time, task.dt)
         X, h, a = batch.states, self.substep, self.alpha
         V = np.zeros_like(X)
+        W = (np.stack([actuation_noise(task, s, batch.n_steps) for s in batch.starts], axis=1) if self.noisy
+             else None)  # (n_steps, N, 2)
         # Visited states by step: a start runs from step 0 until it stops, so its path is
         # the first steps + 1 rows of its column.
         trail = np.full((batch.n_steps + 1,) + X.shape, np.nan) if record else None
@@ -117,8 +124,9 @@ class PointPlanningModel:
                 break
             idx, U = batch.commands(policy, idx, 2, "policy.predict")
             U = np.clip(U, -lim, lim)
-            if self.actuator_gain != 1.0:  # what the actuators realise, within their range (as MuJoCo clips ctrl)
-                U = np.clip(self.actuator_gain * U, -lim, lim)
+            if self.actuator_gain != 1.0 or W is not None:  # what the actuators realise, within their range
+                U = self.actuator_gain * U + (0.0 if W is None else W[batch.steps[idx], idx])
+                U = np.clip(U, -lim, lim)  # as MuJoCo clips ctrl
             x, v = X[idx], V[idx]
             contact = np.zeros(len(idx), dtype=bool)
             for _ in range(self.n_substeps):

@@ -9,7 +9,7 @@ import numpy as np
 
 from models.errors import InfeasibleError, InvalidInputError
 from robot.demonstration import Rollout
-from robot.point2d.scene import POINT_RADIUS, scene_for
+from robot.point2d.scene import POINT_RADIUS, actuation_noise, scene_for
 from robot.tasks.point2d import Point2DTask
 
 __all__ = ["Policy", "MODES", "REASONS", "rollout", "success_rate"]
@@ -47,7 +47,8 @@ def rollout(
     Every period ``dt`` the command is ``policy.predict(x[None])[0]``
     (``mode="mean"``) or ``policy.sample(x[None], rng)[0]`` (``mode="sample"``),
     clipped to the actuators' range ``|u_i| <= task.rollout.max_speed``, and
-    applied for one period in MuJoCo. The rollout stops at the first of:
+    applied for one period in MuJoCo (with the ``[simulator]`` gain and actuation noise,
+    :func:`robot.point2d.scene.actuation_noise`). The rollout stops at the first of:
 
     - the goal is reached, ``||x - goal|| <= tolerance`` (success);
     - MuJoCo reports a contact between the point and an obstacle ("collision");
@@ -102,7 +103,8 @@ def rollout(
     states, actions = [x], []
     reason, collided = "timeout", False
     n_steps = math.ceil(max_time / task.dt - 1e-9)
-    for _ in range(n_steps):
+    noise = actuation_noise(task, x, n_steps)
+    for t in range(n_steps):
         if reached(x):
             reason = ""
             break
@@ -118,7 +120,7 @@ def rollout(
             reason = "invalid action"
             break
         u = np.minimum(np.maximum(u, -limit), limit)
-        x, contact = scene.step(data, u)
+        x, contact = scene.step(data, u, None if noise is None else noise[t])
         states.append(x)
         actions.append(u)
         if contact:

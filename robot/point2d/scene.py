@@ -8,6 +8,8 @@ force
     f_i = k_v (u_i - \dot q_i),
 
 so the velocity follows the command ``u`` with time constant ``m / k_v``.
+The actuators realise ``clip(g u + w_t, -u_max, u_max)``: the task's ``[simulator]``
+gain ``g`` and actuation noise ``w_t`` (:func:`actuation_noise`; zero by default).
 Obstacles are boxes of the task's (real, not inflated) size with a z extent;
 the goal is a non-colliding site. Gravity is off.
 """
@@ -24,7 +26,7 @@ import numpy as np
 from models.errors import InvalidInputError
 from robot.tasks.point2d import Point2DTask
 
-__all__ = ["POINT_RADIUS", "PointScene", "build_scene", "scene_for"]
+__all__ = ["POINT_RADIUS", "PointScene", "actuation_noise", "build_scene", "scene_for"]
 
 #: Radius of the point's sphere: a contact exists when ``clearance(x) < POINT_RADIUS``.
 POINT_RADIUS = 0.01
@@ -75,7 +77,7 @@ class PointScene:
                 return True
         return False
 
-    def step(self, data: mujoco.MjData, u: np.ndarray) -> tuple[np.ndarray, bool]:
+    def step(self, data: mujoco.MjData, u: np.ndarray, noise: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
         """Apply the velocity command ``u`` for one control period.
 
         Contacts are checked at every physics substep and at the final
@@ -84,13 +86,15 @@ class PointScene:
         Args:
             data: the simulation state, advanced in place.
             u: ``(2,)`` commanded velocity (clipped by the actuators' range).
+            noise: ``(2,)`` actuation noise added to the realised command before that clip
+                (a row of :func:`actuation_noise`; ``None``: none).
 
         Returns:
             The new position ``(2,)`` read from ``qpos`` and whether any
             point–obstacle contact occurred during the period.
         """
         model = self.model
-        data.ctrl[:] = self.task.simulator.actuator_gain * np.asarray(u)
+        data.ctrl[:] = self.task.simulator.actuator_gain * np.asarray(u) + (0.0 if noise is None else noise)
         contact = False
         for _ in range(self.n_substeps):
             mujoco.mj_step(model, data)  # collision is computed at the pre-step state
@@ -105,6 +109,31 @@ class PointScene:
     def ctrl_limit(self) -> float:
         """Per-axis actuator limit ``|u_i| <= ctrl_limit``."""
         return float(self.model.actuator_ctrlrange[0, 1])
+
+
+def actuation_noise(task: Point2DTask, start: np.ndarray, n_steps: int) -> np.ndarray | None:
+    r"""The simulated actuators' noise along a rollout or demonstration from ``start``.
+
+    :math:`w_t \sim \mathcal N(0, (\sigma u_{\max})^2 I_2)` for the periods :math:`t = 0 .. n-1`,
+    with :math:`\sigma` = ``[simulator] actuation_noise`` and :math:`u_{\max}` = ``[rollout] max_speed``.
+    The generator is seeded with the start's float64 bytes, so the noise from a start is a fixed
+    sequence: an evaluation is deterministic and every strategy meets the same noise from the
+    same held-out start, and MuJoCo and :meth:`~robot.point2d.planning_model.PointPlanningModel.of_simulator`
+    draw the same one.
+
+    Args:
+        task: the task (its ``[simulator]`` and ``[rollout]`` tables).
+        start: ``(2,)`` the start.
+        n_steps: periods to draw.
+
+    Returns:
+        ``(n_steps, 2)`` noise, or ``None`` when ``actuation_noise`` is 0.
+    """
+    sigma = task.simulator.actuation_noise
+    if sigma == 0.0:
+        return None
+    seed = np.frombuffer(np.ascontiguousarray(start, dtype=np.float64).tobytes(), dtype=np.uint32)
+    return sigma * task.rollout.max_speed * np.random.default_rng(seed).standard_normal((int(n_steps), 2))
 
 
 def build_scene(task: Point2DTask) -> PointScene:

@@ -15,7 +15,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from models.errors import DemonstrationError, InfeasibleError, InvalidInputError
 from robot.demonstration import Demonstration
-from robot.point2d.scene import POINT_RADIUS, scene_for
+from robot.point2d.scene import POINT_RADIUS, actuation_noise, scene_for
 from robot.tasks.point2d import Point2DTask, Rectangle
 
 __all__ = ["VisibilityPlanner", "PathTracker", "PointTeacher"]
@@ -324,6 +324,7 @@ class PointTeacher:
 
         data = scene.make_data(x0)
         x = data.qpos.copy()
+        realised = actuation_noise(task, x0, max_steps)  # the simulated world's own noise, not the teacher's
         states, actions = [], []
         settled = -1
         for t in range(max_steps):
@@ -339,7 +340,7 @@ class PointTeacher:
             u = np.clip(u, -limit, limit)
             states.append(x)
             actions.append(u)
-            x, contact = scene.step(data, u)
+            x, contact = scene.step(data, u, None if realised is None else realised[t])
             if contact:
                 raise DemonstrationError(
                     f"teacher demonstration from {x0.tolist()} touched an obstacle in MuJoCo "

@@ -38,6 +38,7 @@ A task is read from a TOML table (see ``robot/tasks/reach2d.toml``)::
     [simulator]              # the simulated world where it differs from [dynamics] (a mismatched evaluator)
     servo_rate = 100.0       # default: dynamics.servo_rate
     actuator_gain = 1.0      # the actuators realise actuator_gain x the (clipped) command
+    actuation_noise = 0.0    # std of the Gaussian noise added to each realised command, x rollout.max_speed
 
 Only ``name``, ``kind``, ``dt``, ``[region]`` and ``[goal]`` are required: a task
 for a teaching session (recorded demonstrations, :mod:`robot.session`) needs nothing
@@ -196,10 +197,14 @@ class SimulatorConfig:
     Attributes:
         servo_rate: ``k_v / m`` of the simulated point (``None``: the nominal ``dynamics.servo_rate``).
         actuator_gain: the simulated actuators realise this times the (clipped) command.
+        actuation_noise: ``σ``, the std of the Gaussian noise added to each axis of every realised
+            command, as a fraction of ``[rollout] max_speed`` (then clipped to the actuators' range;
+            drawn by :func:`robot.point2d.scene.actuation_noise`, a fixed sequence per start).
     """
 
     servo_rate: float | None = None
     actuator_gain: float = 1.0
+    actuation_noise: float = 0.0
 
 
 # ----------------------------------------------------------------------------- task
@@ -348,7 +353,7 @@ class Point2DTask:
             rollout=RolloutConfig(max_time=r.max_time, max_speed=r.max_speed * f),
             query_margin=self.query_margin * f,
             held_out=HeldOutConfig(n=h.n, seed=h.seed, min_goal_distance=h.min_goal_distance * f),
-            dynamics=self.dynamics, simulator=self.simulator,  # rates and a gain: no length in them
+            dynamics=self.dynamics, simulator=self.simulator,  # rates, a gain, a fraction: no length in them
             source=self.source,
         )
 
@@ -558,12 +563,21 @@ class _Parser(TableParser):
         return DynamicsConfig(servo_rate=self.servo_rate(t.get("servo_rate", DynamicsConfig.servo_rate),
                                                          "dynamics.servo_rate"))
 
+    #: Largest actuation noise, a fraction of the speed limit: a noise whose std exceeds the actuators'
+    #: whole range leaves no command to follow.
+    MAX_ACTUATION_NOISE = 1.0
+
     def simulator(self, data: Any, dt: float) -> SimulatorConfig:
-        t = self.table(data, "simulator", {"servo_rate", "actuator_gain"}, set())
+        t = self.table(data, "simulator", {"servo_rate", "actuator_gain", "actuation_noise"}, set())
         rate = t.get("servo_rate")
+        noise = self.number(t.get("actuation_noise", 0.0), "simulator.actuation_noise", nonneg=True)
+        if noise > self.MAX_ACTUATION_NOISE:
+            raise self.fail(f"simulator.actuation_noise = {noise} must be <= {self.MAX_ACTUATION_NOISE:g} "
+                            f"(a fraction of rollout.max_speed)")
         return SimulatorConfig(
             servo_rate=None if rate is None else self.servo_rate(rate, "simulator.servo_rate"),
-            actuator_gain=self.number(t.get("actuator_gain", 1.0), "simulator.actuator_gain", positive=True))
+            actuator_gain=self.number(t.get("actuator_gain", 1.0), "simulator.actuator_gain", positive=True),
+            actuation_noise=noise)
 
     def region(self, data: Any) -> Region:
         t = self.table(data, "region", {"low", "high"}, {"low", "high"})
