@@ -4,7 +4,19 @@
 Every (layout, strategy, seed) run starts from the task's initial demonstrations,
 is evaluated on the same held-out starts (``--held-out`` drawn once per layout
 with a fixed seed) and fits its BGMM with random_state = seed, so strategies
-differ only in where they ask. Each round is appended to ``<out>.jsonl`` as it
+differ only in where they ask.
+
+A layout is a built-in task name, a task file, or a generated random layout:
+``genN`` (``gen:A-B`` for ``genA .. genB``, ``gen:N`` for ``genN``) is
+:func:`robot.point2d.layouts.generate_layout` of seed ``N``, drawn here, deterministically from
+the seed alone, by the rules of that module (so layouts never used for choosing defaults
+can be run by name).
+
+``--split`` chooses the held-out starts' seed: ``dev`` (``HELD_OUT_SEED``, the starts
+defaults are chosen on) or ``test`` (``TEST_SEED``: other draws, disjoint from the dev and
+the oracle's validation starts, for reporting). Every row records its ``split``; rows
+without one (written before the field) are ``dev``, and ``--resume`` keeps a run only
+of the same split. Each round is appended to ``<out>.jsonl`` as it
 finishes; the summary goes to ``<out>.json`` and the figure to ``--figure``.
 
 The ``oracle`` row is a reference that *uses the teacher*: each round it
@@ -21,6 +33,14 @@ point dynamics and rectangles in closed form; ``tests/test_planning_model.py``
 pins its agreement with MuJoCo) or by MuJoCo rollouts (``--evaluator mujoco``,
 ~15x slower). Strategies never see the held-out starts or the evaluator.
 
+``--mismatch`` (2D) gives the simulated world its own ``[simulator]`` dynamics (servo rate,
+actuator gain, actuation noise as a fraction of the speed limit): MuJoCo, the teacher and the
+model evaluator (:meth:`~robot.point2d.planning_model.PointPlanningModel.of_simulator`, the same
+noise per start as MuJoCo) live in it, while the strategies, the monitor and the stabiliser's
+choice plan with the nominal planning model (``[dynamics]``, no gain, no noise). Under a
+mismatch the evaluator is therefore a different world from the strategies' model whichever
+``--evaluator``; without one, ``--evaluator model`` judges by the strategies' own model.
+
 The runs go to ``--backend local`` (``--jobs`` forked processes, the default) or
 ``--backend ray`` (each run a Ray task: a local Ray started here, or the cluster at
 ``--address``; ``bench/sweep_backends.py``, ``docs/sweeps.md``). Either way this
@@ -31,6 +51,7 @@ sweep's rounds, and a failed run is reported while the others go on (exit 1).
     python bench/learning_curves.py                               # full: 3 layouts x 10 seeds x 15 rounds
     python bench/learning_curves.py --backend ray --address auto  # the same on a Ray cluster
     python bench/learning_curves.py --seeds 2 --rounds 2 --strategies visits,random     # reduced (CI)
+    python bench/learning_curves.py --layouts gen:0-4 --split test                   # generated layouts, test starts
     python bench/learning_curves.py --from a.json b.json --out merged               # one table and figure of several runs
 """
 
@@ -64,7 +85,47 @@ WORKER_ENV = {k: os.environ[k] for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREAD
 
 LAYOUTS = ("reach2d", "reach2d_corridor", "reach2d_maze")
 STRATEGIES = ("visits", "paper", "random", "oracle")
-HELD_OUT_SEED, VALIDATION_SEED = 1000, 2000
+HELD_OUT_SEED, VALIDATION_SEED, TEST_SEED = 1000, 2000, 3000
+#: ``--split`` -> the held-out starts' seed (dev: where defaults are chosen; test: where they are reported).
+SPLITS = {"dev": HELD_OUT_SEED, "test": TEST_SEED}
+
+
+def expand_layouts(spec: str) -> list[str]:
+    """``--layouts``'s names: ``"reach2d,gen:0-2,gen7"`` -> ``["reach2d", "gen0", "gen1", "gen2", "gen7"]``.
+
+    Raises:
+        InvalidInputError: a ``gen:`` item is not ``gen:N`` or ``gen:A-B``.
+    """
+    from robot.point2d.layouts import layout_name, parse_seeds
+
+    out: list[str] = []
+    for item in filter(None, (i.strip() for i in spec.split(","))):
+        out += [layout_name(n) for n in parse_seeds(item[4:])] if item.startswith("gen:") else [item]
+    return out
+
+
+def generated_seed(name: str) -> int | None:
+    """The seed of a generated layout's name (``gen3`` -> 3), else ``None``."""
+    from robot.point2d.layouts import PREFIX
+
+    rest = name[len(PREFIX):] if name.startswith(PREFIX) else ""
+    return int(rest) if rest.isdigit() and str(int(rest)) == rest else None
+
+
+def load_layout(name: str, table: dict | None = None):
+    """The task of a layout: ``table`` (a task's ``to_dict``) when given, a generated layout's by
+    its seed, else :func:`robot.tasks.load_task` of the name or file."""
+    from robot.tasks import load_task
+    from robot.tasks.loader import task_from_dict
+
+    if table is not None:
+        return task_from_dict(table, name)
+    seed = generated_seed(name)
+    if seed is not None:
+        from robot.point2d.layouts import generate_layout
+
+        return generate_layout(seed)
+    return load_task(name)
 
 
 def parse_mismatch(parser, spec: str | None) -> dict | None:
@@ -146,9 +207,9 @@ def iter_rounds(job: dict) -> Iterator[dict]:
     threadpool_limits(1)
     from planner.loop import ActiveLearner
     from robot.registry import make_world
-    from robot.tasks import load_task
 
-    task = load_task(job["layout"])
+    task = load_layout(job["layout"], job.get("task"))
+    split = job.get("split", "dev")
     if job.get("mismatch"):  # the simulated world differs from the task's nominal dynamics
         import dataclasses
 
@@ -157,9 +218,12 @@ def iter_rounds(job: dict) -> Iterator[dict]:
         task = dataclasses.replace(task, simulator=SimulatorConfig(**job["mismatch"]))
     world = make_world(task, seed=job["seed"])
     if task.kind == "point2d":
-        starts = held_out(world.task, job["held_out"], HELD_OUT_SEED)  # the world's units
+        starts = held_out(world.task, job["held_out"], SPLITS[split])  # the world's units
         evaluate = evaluator(world.task, starts, job["evaluator"])
     else:  # the Panda: its own held-out starts (task file), MuJoCo rollouts
+        if split != "dev":
+            raise ValueError(f"--split {split}: the Panda's held-out starts are its task file's ([held_out]); "
+                             f"the split applies to the 2D layouts")
         starts = np.asarray(world.held_out_starts())
 
         def evaluate(policy):
@@ -175,7 +239,8 @@ def iter_rounds(job: dict) -> Iterator[dict]:
     if name == "oracle":
         val = held_out(world.task, job["held_out"] // 2, VALIDATION_SEED)
         oracle = OracleLearner(learner, evaluator(world.task, val, "model"), job["oracle_candidates"])
-    base = {"layout": job["layout"], "strategy": name, "seed": job["seed"], "evaluator": job["evaluator"],
+    base = {"layout": job["layout"], "strategy": name, "seed": job["seed"], "split": split,
+            "evaluator": job["evaluator"],
             "stabilizer": job.get("stabilizer") or "default", "n_components": job.get("n_components"),
             **({"mismatch": job["mismatch"]} if job.get("mismatch") else {}),
             "held_out_sha": hashlib.sha256(starts.tobytes()).hexdigest()[:16],
@@ -254,8 +319,8 @@ def sweep(backend: SweepBackend, jobs: list[dict], log: Path, rounds: int) -> tu
 def _run_key(row: dict) -> tuple:
     """What makes two runs the same: layout, strategy, seed and the settings that change the rows."""
     stabilizer = row.get("stabilizer", "auto")  # rows before the kind's default were "auto"
-    return (row["layout"], row["strategy"], row["seed"], row.get("evaluator"), stabilizer or "default",
-            row.get("n_components"), json.dumps(row.get("mismatch") or None, sort_keys=True))
+    return (row["layout"], row["strategy"], row["seed"], row.get("split", "dev"), row.get("evaluator"),
+            stabilizer or "default", row.get("n_components"), json.dumps(row.get("mismatch") or None, sort_keys=True))
 
 
 def completed_runs(log: Path, rounds: int) -> dict[tuple, list[dict]]:
@@ -287,8 +352,13 @@ def first_reaching(curve: np.ndarray, demos: np.ndarray, level: float) -> float:
 
 
 def summarise(rows: list[dict], file=None) -> dict:
-    """Per layout and strategy: mean ± SE per round, demos to 80/90 % (median), paired difference to random."""
+    """Per layout and strategy: mean ± SE per round, demos to 80/90 % (median), paired difference to random.
+
+    Rows of both splits are summarised apart, as ``"<layout> [dev]"`` and ``"<layout> [test]"``.
+    """
     file = file or sys.stdout
+    if len(splits_of(rows)) > 1:
+        rows = [r | {"layout": f"{r['layout']} [{r.get('split', 'dev')}]"} for r in rows]
     out: dict = {}
     layouts = sorted({r["layout"] for r in rows}, key=lambda l: (l not in LAYOUTS, LAYOUTS.index(l) if l in LAYOUTS else l))
     for layout in layouts:
@@ -363,6 +433,11 @@ def summarise(rows: list[dict], file=None) -> dict:
     return out
 
 
+def splits_of(rows: list[dict]) -> list[str]:
+    """The splits of ``rows`` (a row without one is ``dev``)."""
+    return sorted({r.get("split", "dev") for r in rows})
+
+
 def paired(a, b, j):
     """Mean and SE of the per-seed difference ``a - b`` at round ``j`` over the seeds both have."""
     (sa, Ca), (sb, Cb) = a, b
@@ -409,7 +484,10 @@ def figure(summary: dict, path: Path) -> Path:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--layouts", default=",".join(LAYOUTS))
+    p.add_argument("--layouts", default=",".join(LAYOUTS),
+                   help="comma-separated task names or files; genN or gen:A-B for generated random layouts")
+    p.add_argument("--split", choices=tuple(SPLITS), default="dev",
+                   help="the held-out starts: dev (seed HELD_OUT_SEED, for choosing) or test (TEST_SEED, for reporting)")
     p.add_argument("--strategies", default=",".join(STRATEGIES),
                    help="comma-separated; a strategy's options after '@', separated by ';' (coverage@radius=0.2)")
     p.add_argument("--seeds", type=int, default=10)
@@ -425,8 +503,8 @@ def main(argv=None) -> int:
                         "default: the task kind's, rows say 'default')")
     p.add_argument("--mismatch", default=None, metavar="KEY=VALUE,...",
                    help="a 2D simulated world that differs from the task's nominal dynamics, as [simulator] keys "
-                        "(servo_rate=20,actuator_gain=0.7): strategies plan with the nominal planning model, the "
-                        "teacher and the evaluator live in the mismatched world")
+                        "(servo_rate=20,actuator_gain=0.7,actuation_noise=0.1): strategies plan with the nominal "
+                        "planning model, the teacher and the evaluator live in the mismatched world")
     p.add_argument("--oracle-candidates", type=int, default=10)
     p.add_argument("--monitor-q", action="store_true", help="fit q every round for every strategy (H2(q) in the rows)")
     p.add_argument("--jobs", type=int, default=None,
@@ -461,7 +539,8 @@ def main(argv=None) -> int:
         summary = summarise(rows)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.out.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps({"sources": [str(s) for s in args.sources], "summary": summary, "rows": rows}, indent=1))
+        tmp.write_text(json.dumps({"sources": [str(s) for s in args.sources], "split": splits_of(rows),
+                                   "summary": summary, "rows": rows}, indent=1))
         os.replace(tmp, args.out.with_suffix(".json"))
         print("figure:", figure(summary, args.figure or args.out.with_suffix(".png")))
         return 0
@@ -482,13 +561,20 @@ def main(argv=None) -> int:
                                python_path=(str(root), str(root / "bench")), env=WORKER_ENV)
     except ActiveBGMMError as exc:
         p.error(str(exc))
+    mismatch = parse_mismatch(p, args.mismatch)
+    try:
+        layouts = expand_layouts(args.layouts)
+    except ActiveBGMMError as exc:
+        p.error(f"--layouts: {exc}")
+    # a generated layout is drawn once here and sent to the runs as its table
+    tables = {l: load_layout(l).to_dict() for l in layouts if generated_seed(l) is not None}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     log = args.out.with_suffix(".jsonl")
     jobs = [dict(layout=l, strategy=s, seed=sd, rounds=args.rounds, held_out=args.held_out, batch=args.batch,
                  evaluator=args.evaluator, stabilizer=args.stabilizer, oracle_candidates=args.oracle_candidates,
                  monitor_q=args.monitor_q, n_components=args.n_components, planner_jobs=args.planner_jobs,
-                 mismatch=parse_mismatch(p, args.mismatch))
-            for l in args.layouts.split(",") for sd in range(args.first_seed, args.first_seed + args.seeds)
+                 mismatch=mismatch, split=args.split, **({"task": tables[l]} if l in tables else {}))
+            for l in layouts for sd in range(args.first_seed, args.first_seed + args.seeds)
             for s in strategies]
     rows: list[dict] = []
     if args.resume and log.is_file():
@@ -512,7 +598,8 @@ def main(argv=None) -> int:
         print(f"  failed: {f['layout']} / {f['strategy']} / seed {f['seed']}: {f['error']}")
     summary = summarise(rows) if rows else {}
     tmp = args.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "seconds": seconds,
+    tmp.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "split": args.split,
+                               "seconds": seconds,
                                "backend": {"name": backend.name, "where": backend.describe(),
                                            "start_seconds": backend.start_seconds},
                                "summary": summary, "rows": rows, "failures": failures}, indent=1))

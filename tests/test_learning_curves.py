@@ -108,7 +108,43 @@ def test_a_mismatched_world_is_judged_by_its_own_dynamics(tmp_path):
 
 
 def test_bad_mismatch_specs_are_refused(capsys):
-    for spec in ("servo_rate", "servo_rate=fast", "mass=2", "actuator_gain=-1"):
+    for spec in ("servo_rate", "servo_rate=fast", "mass=2", "actuator_gain=-1", "actuation_noise=2"):
         with pytest.raises(SystemExit):
             lc.main(["--mismatch", spec, "--out", "/nonexistent/x"])
         assert "--mismatch" in capsys.readouterr().err
+
+
+def test_the_splits_draw_disjoint_held_out_starts_and_old_rows_are_dev(tmp_path):
+    from robot.tasks import load_task
+
+    task = load_task("reach2d")
+    dev, test = (lc.held_out(task, 50, lc.SPLITS[s]) for s in ("dev", "test"))
+    val = lc.held_out(task, 25, lc.VALIDATION_SEED)
+    assert lc.SPLITS["dev"] == lc.HELD_OUT_SEED  # the rows written before the split are dev rows
+    for a, b in ((dev, test), (test, val)):
+        assert not (np.abs(a[:, None] - b[None]).sum(-1) < 1e-12).any()
+    old = {"layout": "reach2d", "strategy": "random", "seed": 0, "evaluator": "model", "round": 0, "success": 0.5,
+           "n_demos": 2}
+    assert lc._run_key(old) == lc._run_key(old | {"split": "dev"}) != lc._run_key(old | {"split": "test"})
+    log = tmp_path / "log.jsonl"  # --resume keeps a run only of the same split
+    log.write_text("\n".join(json.dumps(old | {"round": i}) for i in (0, 1)) + "\n")
+    done = lc.completed_runs(log, 1)
+    assert lc._run_key(old | {"split": "dev"}) in done and lc._run_key(old | {"split": "test"}) not in done
+    summary = lc.summarise([old, old | {"split": "test"}], file=open(tmp_path / "s.txt", "w"))
+    assert set(summary) == {"reach2d [dev]", "reach2d [test]"}
+    assert set(lc.summarise([old], file=open(tmp_path / "t.txt", "w"))) == {"reach2d"}
+
+
+def test_generated_layouts_are_named_by_their_seed():
+    assert lc.expand_layouts("reach2d,gen:0-2,gen7,gen:4") == ["reach2d", "gen0", "gen1", "gen2", "gen7", "gen4"]
+    assert [lc.generated_seed(n) for n in ("gen3", "gen03", "generic", "reach2d")] == [3, None, None, None]
+    with pytest.raises(SystemExit):
+        lc.main(["--layouts", "gen:2-1", "--strategies", "random", "--out", "/nonexistent/x"])
+
+
+def test_a_noisy_world_changes_the_curve_and_the_rows_say_so(tmp_path):
+    job = _job(tmp_path, "random", 0, rounds=1)
+    nominal = lc.run_one(job)
+    noisy = lc.run_one(job | {"mismatch": {"actuation_noise": 0.5}})
+    assert all(r["mismatch"] == {"actuation_noise": 0.5} and r["split"] == "dev" for r in noisy)
+    assert [r["success"] for r in noisy] != [r["success"] for r in nominal]
