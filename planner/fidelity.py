@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from models.errors import InvalidInputError
 
-__all__ = ["path_distance", "reproduction_errors"]
+__all__ = ["Reproduction", "path_distance", "reproduce", "reproduction_errors"]
 
 
 def path_distance(path, reference) -> float:
@@ -34,22 +36,52 @@ def path_distance(path, reference) -> float:
     return float(0.5 * (d.min(axis=1).mean() + d.min(axis=0).mean()))
 
 
-def reproduction_errors(model, policy, starts, references) -> np.ndarray:
-    """The planning ``model``'s rollouts of ``policy`` from each demonstration's start, each one's
-    :func:`path_distance` to its demonstration (needs no teacher and no simulator).
+@dataclass(frozen=True)
+class Reproduction:
+    """The planning model's rollouts of a policy from the demonstrations' starts, against the demonstrations.
+
+    Attributes:
+        errors: ``(N,)`` each rollout's :func:`path_distance` to its demonstration (the policy's state units).
+        reached: ``(N,)`` whether each rollout reached the goal (the model's own success).
+    """
+
+    errors: np.ndarray
+    reached: np.ndarray
+
+    @property
+    def error(self) -> float:
+        """The fidelity monitor's value: the mean of :attr:`errors`."""
+        return float(np.mean(self.errors))
+
+    @property
+    def reached_fraction(self) -> float:
+        """The fraction of the demonstrations' starts from which the policy reaches the goal."""
+        return float(np.mean(self.reached))
+
+
+def reproduce(model, policy, starts, references) -> Reproduction:
+    """The planning ``model``'s rollouts of ``policy`` from each demonstration's start: each one's
+    :func:`path_distance` to its demonstration and whether it reached the goal (needs no teacher and no
+    simulator).
 
     Args:
         model: a planning model (``simulate(policy, starts, record=True)`` with ``Outcomes.paths``
-            in the policy's state space).
+            in the policy's state space and ``Outcomes.success``).
         policy: the executed policy.
         starts: ``(N, Dq)`` the demonstrations' starts, in the model's start space.
         references: ``N`` arrays of demonstrated states, in the policy's state space.
 
-    Returns:
-        ``(N,)`` errors, in the policy's state units.
+    Raises:
+        InvalidInputError: as many starts as references are needed.
     """
     starts = np.asarray(starts, dtype=float)
     if len(starts) != len(references):
         raise InvalidInputError(f"reproduction_errors: {len(starts)} starts for {len(references)} demonstrations")
-    paths = model.simulate(policy, starts, record=True).paths
-    return np.array([path_distance(p, r) for p, r in zip(paths, references)])
+    out = model.simulate(policy, starts, record=True)
+    errors = np.array([path_distance(p, r) for p, r in zip(out.paths, references)])
+    return Reproduction(errors=errors, reached=np.asarray(out.success, dtype=bool).copy())
+
+
+def reproduction_errors(model, policy, starts, references) -> np.ndarray:
+    """``(N,)`` the errors of :func:`reproduce` (in the policy's state units)."""
+    return reproduce(model, policy, starts, references).errors

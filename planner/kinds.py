@@ -10,20 +10,23 @@ from models.poe import CalibratedTracker, ProductOfExperts
 
 from .strategies import DEFAULT_STRATEGY, STRATEGIES
 
-__all__ = ["DEFAULT_WITHOUT_MODEL", "LOOSE_SLOPE_FACTOR", "STABILIZERS", "stabilizer_candidates", "auto_stabilizer", "default_strategy",
+__all__ = ["DEFAULT_WITHOUT_MODEL", "LOOSE_SLOPE_FACTOR", "SLOPE_FACTORS", "STABILIZERS", "stabilizer_candidates", "auto_stabilizer", "default_strategy",
            "kind_strategy_options", "kind_tracker"]
 
-#: Older names of strategies (``active`` was the paper's rule).
 #: How the stabilising tracker's covariance is set: fitted to the demonstrations' residuals every refit
 #: with the kind's anchor (``calibrated``, :class:`models.poe.CalibratedTracker`), the same fit held at the
 #: floor at the goal (``goal-anchored``: the tracker holds the goal, docs/math.md §8), that fit with a
-#: looser slope (``goal-anchored-loose``), or the LQR's own (``fixed``); ``auto`` chooses among them every
-#: refit (:func:`auto_stabilizer`, the candidates of :func:`stabilizer_candidates`).
-STABILIZERS = ("auto", "calibrated", "goal-anchored", "goal-anchored-loose", "fixed")
-#: ``goal-anchored-loose``: the goal-anchored fit with its slope times this (twice the standard deviation
-#: away from the goal, as tight at it): the BGMM keeps more of the demonstrated motion where the
-#: tracker is not needed to reach the goal.
-LOOSE_SLOPE_FACTOR = 4.0
+#: looser slope (``goal-anchored-mid``, ``goal-anchored-loose``: :data:`SLOPE_FACTORS`), or the LQR's own
+#: (``fixed``); ``auto`` chooses among them every refit (:func:`auto_stabilizer`, the candidates of
+#: :func:`stabilizer_candidates`).
+STABILIZERS = ("auto", "calibrated", "goal-anchored", "goal-anchored-mid", "goal-anchored-loose", "fixed")
+#: The goal-anchored fits' slope factors ``c`` (``Σ_s = (c a d² + b) I``): as tight at the goal, ``√c`` times
+#: the standard deviation away from it, so that the BGMM keeps more of the demonstrated motion where the
+#: tracker is not needed to reach the goal. Which one reproduces a motion best depends on the motion
+#: (docs/math.md §8), hence a ladder of them for ``auto``.
+SLOPE_FACTORS = {"goal-anchored": 1.0, "goal-anchored-mid": 2.0, "goal-anchored-loose": 4.0}
+#: ``goal-anchored-loose``'s factor.
+LOOSE_SLOPE_FACTOR = SLOPE_FACTORS["goal-anchored-loose"]
 
 
 #: The default of a world without a planning model (measured on the Panda, README: the
@@ -68,32 +71,42 @@ def kind_tracker(base, defaults, anchor=_KIND, slope_factor: float = 1.0) -> Cal
 
 def stabilizer_candidates(base, defaults, states, actions) -> dict:
     """The trackers of :data:`STABILIZERS` fitted to ``(states, actions)``, in ``auto``'s order of preference:
-    ``calibrated`` (the kind's fit), ``goal-anchored`` (absent where the kind's fit already is),
-    ``goal-anchored-loose`` and ``fixed`` (``base``, the LQR's own)."""
+    ``calibrated`` (the kind's fit), ``goal-anchored`` (absent where the kind's fit already is), the looser
+    goal-anchored fits of :data:`SLOPE_FACTORS`, and ``fixed`` (``base``, the LQR's own)."""
     out = {"calibrated": kind_tracker(base, defaults).fit(states, actions)}
-    if out["calibrated"].anchor != "floor":
-        out["goal-anchored"] = kind_tracker(base, defaults, anchor="floor").fit(states, actions)
-    out["goal-anchored-loose"] = kind_tracker(base, defaults, anchor="floor",
-                                              slope_factor=LOOSE_SLOPE_FACTOR).fit(states, actions)
+    for name, factor in SLOPE_FACTORS.items():
+        if name == "goal-anchored" and out["calibrated"].anchor == "floor":
+            continue
+        out[name] = kind_tracker(base, defaults, anchor="floor", slope_factor=factor).fit(states, actions)
     out["fixed"] = base
     return out
 
 
-def auto_stabilizer(model, policy, trackers: dict, starts, fidelity=None) -> tuple[str, dict[str, float], dict]:
+def auto_stabilizer(policy, trackers: dict, success, fidelity=None, n_starts: int = 1) -> tuple[str, dict, dict]:
     """``--stabilizer auto``'s choice among ``trackers`` (name → tracker, in order of preference):
-    ``(name, rates, errors)`` with ``rates`` each one's success predicted by the planning ``model`` from
-    ``starts`` and ``errors`` the reproduction errors it measured (of the kept candidates).
+    ``(name, rates, reproductions)`` with ``rates`` each candidate's predicted success (``success(poe)``,
+    the monitor's, from ``n_starts`` region-prior starts) and ``reproductions`` each one's
+    :class:`~planner.fidelity.Reproduction` (``fidelity(poe)``, from the demonstrations' starts).
 
-    The candidates whose predicted success is within one start's worth (``1 / len(starts)``) of the
-    best are kept; of those, the one whose product of experts reproduces the demonstrations best
-    (``fidelity(poe)``, :meth:`planner.loop.ActiveLearner.reproduction_error`), so that goal reaching
-    is never bought with fidelity; ties (or no ``fidelity``) keep the first in order.
+    The rule (docs/math.md §8), each step keeping a subset of the last:
+
+    1. the candidates that reach the goal from the most demonstration starts (a policy that does not
+       bring the demonstrated motions home fails the user first);
+    2. of those, the ones whose predicted success is within one start's worth (``1 / n_starts``) of the best;
+    3. of those, the one whose product reproduces the demonstrations best (smallest mean error),
+
+    so goal reaching is never bought with fidelity; ties keep the earlier candidate. Without ``fidelity``
+    only step 2 applies (and the first kept candidate is chosen).
     """
     poes = {name: ProductOfExperts(policy, tracker) for name, tracker in trackers.items()}
-    rates = {name: float(np.mean(model.simulate(poe, starts).success)) for name, poe in poes.items()}
-    best = max(rates.values())
-    kept = [name for name in poes if rates[name] >= best - 1.0 / max(len(starts), 1) - 1e-12]
-    if fidelity is None or len(kept) == 1:
+    rates = {name: float(success(poe)) for name, poe in poes.items()}
+    kept = list(poes)
+    reproductions = {name: fidelity(poes[name]) for name in kept} if fidelity is not None else {}
+    if reproductions:
+        most = max(r.reached_fraction for r in reproductions.values())
+        kept = [name for name in kept if reproductions[name].reached_fraction >= most - 1e-12]
+    best = max(rates[name] for name in kept)
+    kept = [name for name in kept if rates[name] >= best - 1.0 / max(int(n_starts), 1) - 1e-12]
+    if not reproductions:
         return kept[0], rates, {}
-    errors = {name: fidelity(poes[name]) for name in kept}
-    return min(kept, key=lambda name: (errors[name], kept.index(name))), rates, errors
+    return min(kept, key=lambda name: (reproductions[name].error, kept.index(name))), rates, reproductions

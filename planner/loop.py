@@ -191,8 +191,9 @@ class ActiveLearner(Monitors):
         """Refit the BGMM, the planning model's calibration (when it has one) and the executed policy's tracker.
 
         ``stabilizer="auto"``: of the trackers of :func:`~planner.kinds.stabilizer_candidates`, the one
-        :func:`~planner.kinds.auto_stabilizer` chooses: the best predicted success from the monitor's
-        region-prior starts, ties broken by the reproduction of the demonstrations. The choice sees
+        :func:`~planner.kinds.auto_stabilizer` chooses: the goal reached from the most demonstration starts,
+        then the best predicted success from the monitor's region-prior starts, then the best reproduction
+        of the demonstrations. The choice sees
         neither the held-out starts nor the simulator; without a planning model ``auto`` is ``calibrated``.
         """
         states, actions = self._data()
@@ -208,10 +209,10 @@ class ActiveLearner(Monitors):
         self._reproduction = None  # the fidelity monitor of this fit, computed on first use
         self._references = None  # the demonstrations it compares with, in the policy's space
         if self.stabilizer == "auto" and self.model is not None:
-            choice, rates, errors = auto_stabilizer(self.model, self.policy, trackers, self.monitor,
-                                                    self._reproduction_of)
+            choice, rates, reproductions = auto_stabilizer(self.policy, trackers, self._monitor_success,
+                                                           self._reproduction_of, n_starts=len(self.monitor))
             self._monitor_rate = rates[choice]
-            self._reproduction = errors.get(choice)  # measured already (else on first use)
+            self._reproduction = reproductions.get(choice)  # measured already (else on first use)
         self.stabilizer_used = choice
         self.tracker = trackers[choice]
 

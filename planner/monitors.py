@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .fidelity import reproduction_errors
+from .fidelity import Reproduction, reproduce
 
 __all__ = ["Monitors"]
 
@@ -33,16 +33,17 @@ class Monitors:
             return None
         if self._reproduction is None:
             self._reproduction = self._reproduction_of(self.poe)
-        return self._reproduction
+        return self._reproduction.error
 
-    def _reproduction_of(self, policy) -> float:
-        """:meth:`reproduction_error` of ``policy`` (the executed one, or a candidate of ``auto``)."""
+    def _reproduction_of(self, policy) -> Reproduction:
+        """The :class:`~planner.fidelity.Reproduction` of ``policy`` (the executed one, or a candidate of
+        ``auto``) from the demonstrations' starts."""
         if self._references is None:  # the demonstrations' starts and policy-space states, once per fit
             convert = getattr(self.world, "to_policy_space", None)
             self._references = (np.array([d.start for d in self.demonstrations]),
                                 [(convert(d) if callable(convert) else d).states for d in self.demonstrations])
         starts, refs = self._references
-        return float(np.mean(reproduction_errors(self.model, policy, starts, refs)))
+        return reproduce(self.model, policy, starts, refs)
 
     def would_stop(self, monitor: float | None) -> bool:
         """The stopping rule: the monitor reaches :attr:`stop_at` and the fidelity monitor is within
