@@ -10,7 +10,7 @@ from models.poe import CalibratedTracker, ProductOfExperts
 
 from .strategies import DEFAULT_STRATEGY, STRATEGIES
 
-__all__ = ["DEFAULT_WITHOUT_MODEL", "LOOSE_SLOPE_FACTOR", "SLOPE_FACTORS", "STABILIZERS", "stabilizer_candidates", "auto_stabilizer", "default_strategy",
+__all__ = ["DEFAULT_WITHOUT_MODEL", "LOOSE_SLOPE_FACTOR", "SLOPE_FACTORS", "AUTO_SLOPES", "STABILIZERS", "fitted_stabilizer", "stabilizer_candidates", "auto_stabilizer", "default_strategy",
            "kind_strategy_options", "kind_tracker"]
 
 #: How the stabilising tracker's covariance is set: fitted to the demonstrations' residuals every refit
@@ -23,8 +23,10 @@ STABILIZERS = ("auto", "calibrated", "goal-anchored", "goal-anchored-mid", "goal
 #: The goal-anchored fits' slope factors ``c`` (``Σ_s = (c a d² + b) I``): as tight at the goal, ``√c`` times
 #: the standard deviation away from it, so that the BGMM keeps more of the demonstrated motion where the
 #: tracker is not needed to reach the goal. Which one reproduces a motion best depends on the motion
-#: (docs/math.md §8), hence a ladder of them for ``auto``.
+#: (docs/math.md §8).
 SLOPE_FACTORS = {"goal-anchored": 1.0, "goal-anchored-mid": 2.0, "goal-anchored-loose": 4.0}
+#: The goal-anchored fits among ``auto``'s candidates.
+AUTO_SLOPES = ("goal-anchored", "goal-anchored-loose")
 #: ``goal-anchored-loose``'s factor.
 LOOSE_SLOPE_FACTOR = SLOPE_FACTORS["goal-anchored-loose"]
 
@@ -70,43 +72,45 @@ def kind_tracker(base, defaults, anchor=_KIND, slope_factor: float = 1.0) -> Cal
 
 
 def stabilizer_candidates(base, defaults, states, actions) -> dict:
-    """The trackers of :data:`STABILIZERS` fitted to ``(states, actions)``, in ``auto``'s order of preference:
-    ``calibrated`` (the kind's fit), ``goal-anchored`` (absent where the kind's fit already is), the looser
-    goal-anchored fits of :data:`SLOPE_FACTORS`, and ``fixed`` (``base``, the LQR's own)."""
+    """The trackers ``auto`` chooses among, fitted to ``(states, actions)``, in its order of preference:
+    ``calibrated`` (the kind's fit), ``goal-anchored`` (absent where the kind's fit already is),
+    ``goal-anchored-loose`` and ``fixed`` (``base``, the LQR's own). ``goal-anchored-mid`` is a setting
+    only: as a fifth candidate it changed the 2D layouts' choices without a measured gain there."""
     out = {"calibrated": kind_tracker(base, defaults).fit(states, actions)}
-    for name, factor in SLOPE_FACTORS.items():
+    for name in AUTO_SLOPES:
         if name == "goal-anchored" and out["calibrated"].anchor == "floor":
             continue
-        out[name] = kind_tracker(base, defaults, anchor="floor", slope_factor=factor).fit(states, actions)
+        out[name] = fitted_stabilizer(name, base, defaults, states, actions)
     out["fixed"] = base
     return out
+
+
+def fitted_stabilizer(name: str, base, defaults, states, actions):
+    """The tracker of the setting ``name`` (not ``auto``) fitted to ``(states, actions)``."""
+    if name == "fixed":
+        return base
+    if name == "calibrated":
+        return kind_tracker(base, defaults).fit(states, actions)
+    return kind_tracker(base, defaults, anchor="floor", slope_factor=SLOPE_FACTORS[name]).fit(states, actions)
 
 
 def auto_stabilizer(policy, trackers: dict, success, fidelity=None, n_starts: int = 1) -> tuple[str, dict, dict]:
     """``--stabilizer auto``'s choice among ``trackers`` (name → tracker, in order of preference):
     ``(name, rates, reproductions)`` with ``rates`` each candidate's predicted success (``success(poe)``,
-    the monitor's, from ``n_starts`` region-prior starts) and ``reproductions`` each one's
-    :class:`~planner.fidelity.Reproduction` (``fidelity(poe)``, from the demonstrations' starts).
+    the monitor's, from ``n_starts`` region-prior starts) and ``reproductions`` the
+    :class:`~planner.fidelity.Reproduction` (``fidelity(poe)``, from the demonstrations' starts) of the
+    candidates kept.
 
-    The rule (docs/math.md §8), each step keeping a subset of the last:
-
-    1. the candidates that reach the goal from the most demonstration starts (a policy that does not
-       bring the demonstrated motions home fails the user first);
-    2. of those, the ones whose predicted success is within one start's worth (``1 / n_starts``) of the best;
-    3. of those, the one whose product reproduces the demonstrations best (smallest mean error),
-
-    so goal reaching is never bought with fidelity; ties keep the earlier candidate. Without ``fidelity``
-    only step 2 applies (and the first kept candidate is chosen).
+    The candidates whose predicted success is within one start's worth (``1 / n_starts``) of the best are
+    kept; of those, the one whose product reproduces the demonstrations best (smallest mean error), so
+    that goal reaching is never bought with fidelity (docs/math.md §8); ties (or no ``fidelity``) keep
+    the earlier candidate.
     """
     poes = {name: ProductOfExperts(policy, tracker) for name, tracker in trackers.items()}
     rates = {name: float(success(poe)) for name, poe in poes.items()}
-    kept = list(poes)
-    reproductions = {name: fidelity(poes[name]) for name in kept} if fidelity is not None else {}
-    if reproductions:
-        most = max(r.reached_fraction for r in reproductions.values())
-        kept = [name for name in kept if reproductions[name].reached_fraction >= most - 1e-12]
-    best = max(rates[name] for name in kept)
-    kept = [name for name in kept if rates[name] >= best - 1.0 / max(int(n_starts), 1) - 1e-12]
-    if not reproductions:
+    best = max(rates.values())
+    kept = [name for name in poes if rates[name] >= best - 1.0 / max(int(n_starts), 1) - 1e-12]
+    if fidelity is None or len(kept) == 1:
         return kept[0], rates, {}
+    reproductions = {name: fidelity(poes[name]) for name in kept}
     return min(kept, key=lambda name: (reproductions[name].error, kept.index(name))), rates, reproductions

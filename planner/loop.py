@@ -14,7 +14,8 @@ from models.poe import ProductOfExperts
 
 from .defaults import BATCH, MAX_REPRODUCTION_ERROR, N_QUERIES, SEED, STOP_AT
 from .monitors import Monitors
-from .kinds import STABILIZERS, auto_stabilizer, default_strategy, kind_strategy_options, kind_tracker, stabilizer_candidates
+from .kinds import (STABILIZERS, auto_stabilizer, default_strategy, fitted_stabilizer, kind_strategy_options, kind_tracker,
+                    stabilizer_candidates)
 from .parallel import resolve_jobs
 from .problems import Problem, planner_kwargs
 from .query import QueryPlanner, QueryResult
@@ -191,9 +192,8 @@ class ActiveLearner(Monitors):
         """Refit the BGMM, the planning model's calibration (when it has one) and the executed policy's tracker.
 
         ``stabilizer="auto"``: of the trackers of :func:`~planner.kinds.stabilizer_candidates`, the one
-        :func:`~planner.kinds.auto_stabilizer` chooses: the goal reached from the most demonstration starts,
-        then the best predicted success from the monitor's region-prior starts, then the best reproduction
-        of the demonstrations. The choice sees
+        :func:`~planner.kinds.auto_stabilizer` chooses: the best predicted success from the monitor's
+        region-prior starts, ties broken by the reproduction of the demonstrations. The choice sees
         neither the held-out starts nor the simulator; without a planning model ``auto`` is ``calibrated``.
         """
         states, actions = self._data()
@@ -201,20 +201,24 @@ class ActiveLearner(Monitors):
         calibrate = getattr(self.model, "calibrated", None)
         if callable(calibrate):  # what the planning model identifies from the demonstrations (its docstring)
             self.model = calibrate(self.demonstrations)
-        trackers = stabilizer_candidates(self._base_tracker, self.world.defaults, states, actions)
-        choice = "calibrated" if self.stabilizer == "auto" else self.stabilizer
-        if choice == "goal-anchored" and choice not in trackers:  # the kind's calibrated fit is goal-anchored
-            choice = "calibrated"
         self._monitor_rate = None  # the monitor of this fit, computed once (here with auto, else on first use)
         self._reproduction = None  # the fidelity monitor of this fit, computed on first use
         self._references = None  # the demonstrations it compares with, in the policy's space
+        defaults, base = self.world.defaults, self._base_tracker
         if self.stabilizer == "auto" and self.model is not None:
+            trackers = stabilizer_candidates(base, defaults, states, actions)
             choice, rates, reproductions = auto_stabilizer(self.policy, trackers, self._monitor_success,
                                                            self._reproduction_of, n_starts=len(self.monitor))
             self._monitor_rate = rates[choice]
             self._reproduction = reproductions.get(choice)  # measured already (else on first use)
+            tracker = trackers[choice]
+        else:
+            choice = "calibrated" if self.stabilizer == "auto" else self.stabilizer
+            if choice == "goal-anchored" and kind_tracker(base, defaults).anchor == "floor":
+                choice = "calibrated"  # the kind's calibrated fit is goal-anchored already
+            tracker = fitted_stabilizer(choice, base, defaults, states, actions)
         self.stabilizer_used = choice
-        self.tracker = trackers[choice]
+        self.tracker = tracker
 
     @property
     def poe(self) -> ProductOfExperts:

@@ -180,9 +180,8 @@ def test_coverage_falls_back_to_exploration_when_nothing_is_predicted_to_fail():
 
 @pytest.mark.parametrize("layout", ["reach2d", "reach2d_maze"])
 def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
-    """``auto``: of the candidates that reach the goal from the most demonstration starts, those within one
-    monitor start of the best predicted success, and of those the one that reproduces the demonstrations
-    best; each computed here from the candidates' definitions."""
+    """``auto``: of the candidates within one monitor start of the best predicted success, the one that
+    reproduces the demonstrations best; each computed here from the candidates' definitions."""
     from models import ProductOfExperts
     from models.poe import CalibratedTracker
     from planner.fidelity import path_distance
@@ -193,50 +192,55 @@ def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
     states, actions = learner._data()
     base = learner.world.stabilizer()
     trackers = {"calibrated": CalibratedTracker(base).fit(states, actions)}
-    trackers.update({name: CalibratedTracker(base, anchor="floor", slope_factor=c).fit(states, actions)
-                     for name, c in SLOPE_FACTORS.items()})
+    trackers.update({name: CalibratedTracker(base, anchor="floor", slope_factor=SLOPE_FACTORS[name]).fit(states, actions)
+                     for name in ("goal-anchored", "goal-anchored-loose")})
     trackers["fixed"] = base
-    rates, errors, reached = {}, {}, {}
+    rates, errors = {}, {}
     starts = np.array([d.start for d in learner.demonstrations])
     for name, tracker in trackers.items():
         poe = ProductOfExperts(learner.policy, tracker)
         rates[name] = float(np.mean(learner.model.simulate(poe, learner.monitor).success))
         out = learner.model.simulate(poe, starts, record=True)
-        reached[name] = float(np.mean(out.success))
         errors[name] = np.mean([path_distance(p, d.states) for p, d in zip(out.paths, learner.demonstrations)])
-    kept = [n for n in trackers if reached[n] == max(reached.values())]
-    kept = [n for n in kept if rates[n] >= max(rates[m] for m in kept) - 1.0 / len(learner.monitor) - 1e-12]
+    kept = [n for n in trackers if rates[n] >= max(rates.values()) - 1.0 / len(learner.monitor) - 1e-12]
     best = min(kept, key=lambda n: (errors[n], kept.index(n)))
     assert learner.stabilizer_used == best
     assert learner.predicted_success() == pytest.approx(rates[best], abs=0.0)  # the monitor is the chosen one
     assert learner.reproduction_error() == pytest.approx(errors[best], rel=1e-12)
     rec = learner.round(0, demonstrate=False)
     assert rec.stabilizer == best and rec.predicted_success == rates[best]
-    for fixed_choice in ("calibrated", "goal-anchored-mid", "goal-anchored-loose", "fixed"):
+    for fixed_choice in ("calibrated", "goal-anchored-loose", "fixed"):
         other = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, monitor_q=False, stabilizer=fixed_choice)
         assert other.stabilizer_used == fixed_choice
         assert other.predicted_success() == pytest.approx(rates[fixed_choice], abs=0.0)
+    mid = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, monitor_q=False, stabilizer="goal-anchored-mid")
+    assert mid.stabilizer_used == "goal-anchored-mid"
+    assert mid.tracker.slope_ == pytest.approx(SLOPE_FACTORS["goal-anchored-mid"] * trackers["goal-anchored"].slope_)
 
 
-def test_auto_stabilizer_puts_reaching_from_the_demonstrations_first():
-    """A candidate that brings fewer demonstrated starts home loses even with the best monitor and error."""
+def test_auto_stabilizer_rule_on_given_rates_and_errors():
+    """Within one start of the best predicted success, the smallest reproduction error; fidelity is only
+    measured for the candidates kept."""
     from planner.fidelity import Reproduction
     from planner.kinds import auto_stabilizer
 
     trackers = {"a": "ta", "b": "tb", "c": "tc"}
-    monitor = {"ta": 0.9, "tb": 0.5, "tc": 0.45}
-    repro = {"ta": Reproduction(np.array([0.01, 0.01]), np.array([True, False])),
-             "tb": Reproduction(np.array([0.30, 0.30]), np.array([True, True])),
-             "tc": Reproduction(np.array([0.10, 0.10]), np.array([True, True]))}
-    poe_tracker = lambda poe: poe.tracker  # noqa: E731
-    name, rates, kept = auto_stabilizer(None, trackers, lambda poe: monitor[poe_tracker(poe)],
-                                        lambda poe: repro[poe_tracker(poe)], n_starts=10)
-    assert name == "c"  # a reaches from fewer starts; b and c within 1/10 of each other; c reproduces best
-    assert rates == {"a": 0.9, "b": 0.5, "c": 0.45} and set(kept) == {"a", "b", "c"}
-    name, _, _ = auto_stabilizer(None, trackers, lambda poe: monitor[poe_tracker(poe)],
-                                 lambda poe: repro[poe_tracker(poe)], n_starts=100)
-    assert name == "b"  # c is now more than one start's worth below b
-    name, _, kept = auto_stabilizer(None, trackers, lambda poe: monitor[poe_tracker(poe)], None, n_starts=10)
+    monitor = {"ta": 0.9, "tb": 0.85, "tc": 0.5}
+    repro = {"ta": Reproduction(np.array([0.2, 0.2]), np.array([True, True])),
+             "tb": Reproduction(np.array([0.1, 0.1]), np.array([True, False])),
+             "tc": Reproduction(np.array([0.01, 0.01]), np.array([True, True]))}
+    asked = []
+
+    def fidelity(poe):
+        asked.append(poe.tracker)
+        return repro[poe.tracker]
+
+    name, rates, kept = auto_stabilizer(None, trackers, lambda poe: monitor[poe.tracker], fidelity, n_starts=10)
+    assert name == "b" and rates == {"a": 0.9, "b": 0.85, "c": 0.5} and set(kept) == {"a", "b"}
+    assert sorted(asked) == ["ta", "tb"]  # c is far below: never rolled out from the demonstrations
+    name, _, _ = auto_stabilizer(None, trackers, lambda poe: monitor[poe.tracker], fidelity, n_starts=100)
+    assert name == "a"  # b is now more than one start's worth below a
+    name, _, kept = auto_stabilizer(None, trackers, lambda poe: monitor[poe.tracker], None, n_starts=10)
     assert name == "a" and kept == {}
 
 
