@@ -80,8 +80,8 @@ def parse_mismatch(parser, spec: str | None) -> dict | None:
             sep = ""
         if not sep:
             parser.error(f"--mismatch: {item!r} is not KEY=NUMBER")
-    from models.errors import TaskError
-    from robot.tasks.point2d import _Parser
+    from robot.errors import TaskError
+    from robot.point2d.task_file import Point2DParser as _Parser
 
     try:
         _Parser("--mismatch").simulator(out, 1.0)
@@ -152,7 +152,7 @@ def iter_rounds(job: dict) -> Iterator[dict]:
     if job.get("mismatch"):  # the simulated world differs from the task's nominal dynamics
         import dataclasses
 
-        from robot.tasks.point2d import SimulatorConfig
+        from robot.point2d.task import SimulatorConfig
 
         task = dataclasses.replace(task, simulator=SimulatorConfig(**job["mismatch"]))
     world = make_world(task, seed=job["seed"])

@@ -5,16 +5,11 @@ from .conditioning import EPISTEMIC_JITTER, ConditionalTMixture, TMixtureConditi
 from .entropy import renyi2, renyi2_pairwise
 from .errors import (
     ActiveBGMMError,
-    DemonstrationError,
-    DemonstrationFileError,
     InfeasibleError,
     InvalidInputError,
     MissingDependencyError,
     NotFittedError,
-    SessionBusyError,
-    SessionError,
     SolverError,
-    TaskError,
 )
 from .mixtures import GaussianMixture, PairwiseEigen, ScaledCovariances, StudentTMixture
 from .poe import CalibratedTracker, LinearTracker, ProductOfExperts
@@ -37,12 +32,7 @@ __all__ = [
     "ActiveBGMMError",
     "InvalidInputError",
     "NotFittedError",
-    "TaskError",
     "InfeasibleError",
     "SolverError",
-    "DemonstrationError",
-    "DemonstrationFileError",
-    "SessionError",
-    "SessionBusyError",
     "MissingDependencyError",
 ]

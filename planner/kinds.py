@@ -36,10 +36,10 @@ def default_strategy(world) -> str:
     """The world's own measured default (``world.defaults["strategy"]``) if it names one; else
     :data:`planner.strategies.DEFAULT_STRATEGY` where the world (or its class) has a planning model,
     else :data:`DEFAULT_WITHOUT_MODEL`."""
-    own = (getattr(world, "defaults", None) or {}).get("strategy")
+    own = world.defaults.get("strategy")
     if own is not None:
         return own
-    has_model = callable(getattr(world, "planning_model", None))
+    has_model = world.planning_model is not None
     return DEFAULT_STRATEGY if has_model or not STRATEGIES[DEFAULT_STRATEGY].needs_model else DEFAULT_WITHOUT_MODEL
 
 
@@ -47,7 +47,7 @@ def kind_strategy_options(world, strategy, options: dict | None = None) -> dict:
     """``options`` with the world kind's candidate count (``world.defaults["n_candidates"]``) added where the
     strategy, given by name, takes ``n_candidates`` and the options do not set it."""
     options = dict(options or {})
-    count = (getattr(world, "defaults", None) or {}).get("n_candidates")
+    count = world.defaults.get("n_candidates")
     if (count is not None and isinstance(strategy, str) and "n_candidates" not in options
             and strategy in STRATEGIES and "n_candidates" in inspect.signature(STRATEGIES[strategy]).parameters):
         options["n_candidates"] = count  # the kind's count unless given

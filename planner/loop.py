@@ -113,14 +113,14 @@ class ActiveLearner(Monitors):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise InvalidInputError(f"{key} must be an integer >= 1, got {value!r}")
         self.world = world
-        self.model = world.planning_model() if callable(getattr(world, "planning_model", None)) else None
+        self.model = world.planning_model() if world.planning_model is not None else None
         self.n_jobs = resolve_jobs((planner_options or {}).get("n_jobs"))  # the planner's cores (default: all)
-        if self.n_jobs > 1 and callable(getattr(self.model, "parallel", None)):
+        if self.n_jobs > 1 and self.model is not None:
             self.model = self.model.parallel(self.n_jobs)  # the same rollouts, split over the cores
         if self.strategy.needs_model and self.model is None:
             raise InvalidInputError(
                 f"strategy {self.strategy.name!r} needs the task's planning model; task kind "
-                f"{getattr(world.task, 'kind', '?')!r} has none (try 'paper' or 'random')")
+                f"{world.task.kind!r} has none (try 'paper' or 'random')")
         self.seed = int(seed)
         self.n_queries = int(n_queries)
         self.batch = int(batch)
@@ -182,9 +182,8 @@ class ActiveLearner(Monitors):
         return self._planner
 
     def _data(self) -> tuple[np.ndarray, np.ndarray]:
-        """The demonstrations as the policy learns them (the world's optional ``to_policy_space``)."""
-        convert = getattr(self.world, "to_policy_space", None)
-        demos = [convert(d) for d in self.demonstrations] if callable(convert) else self.demonstrations
+        """The demonstrations as the policy learns them (the world's ``to_policy_space``)."""
+        demos = [self.world.to_policy_space(d) for d in self.demonstrations]
         return np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
 
     def _fit(self) -> None:
@@ -197,9 +196,8 @@ class ActiveLearner(Monitors):
         """
         states, actions = self._data()
         self.policy.fit(states, actions)
-        calibrate = getattr(self.model, "calibrated", None)
-        if callable(calibrate):  # what the planning model identifies from the demonstrations (its docstring)
-            self.model = calibrate(self.demonstrations)
+        if self.model is not None:  # what the planning model identifies from the demonstrations (its docstring)
+            self.model = self.model.calibrated(self.demonstrations)
         trackers = stabilizer_candidates(self._base_tracker, self.world.defaults, states, actions)
         choice = "calibrated" if self.stabilizer == "auto" else self.stabilizer
         if choice == "goal-anchored" and choice not in trackers:  # the kind's calibrated fit is goal-anchored
@@ -270,12 +268,9 @@ class ActiveLearner(Monitors):
         self._fit()
 
     def _random_starts(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """``n`` of the world's random starts from ``rng`` (its optional ``random_starts`` on :attr:`n_jobs`
+        """``n`` of the world's random starts from ``rng`` (its ``random_starts`` on :attr:`n_jobs`
         processes, the same starts as ``random_start`` one by one)."""
-        many = getattr(self.world, "random_starts", None)
-        if callable(many):
-            return np.asarray(many(rng, n, self.n_jobs), dtype=float)
-        return np.array([self.world.random_start(rng) for _ in range(n)])
+        return np.asarray(self.world.random_starts(rng, n, self.n_jobs), dtype=float)
 
     def context(self, result: QueryResult | None) -> QueryContext:
         """What the strategy sees this round (no held-out starts, no simulator, no teacher)."""

@@ -38,9 +38,8 @@ class Monitors:
     def _reproduction_of(self, policy) -> float:
         """:meth:`reproduction_error` of ``policy`` (the executed one, or a candidate of ``auto``)."""
         if self._references is None:  # the demonstrations' starts and policy-space states, once per fit
-            convert = getattr(self.world, "to_policy_space", None)
             self._references = (np.array([d.start for d in self.demonstrations]),
-                                [(convert(d) if callable(convert) else d).states for d in self.demonstrations])
+                                [self.world.to_policy_space(d).states for d in self.demonstrations])
         starts, refs = self._references
         return float(np.mean(reproduction_errors(self.model, policy, starts, refs)))
 

@@ -3,20 +3,26 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Mapping, Protocol
+from typing import Callable, Mapping
 
 import numpy as np
 
 from models.bgmm import BGMMPolicy
 from models.poe import LinearTracker
 
+from .planning_model import PlanningModel
 from .problems import Problem
 
-__all__ = ["World", "RoundRecord"]
+__all__ = ["World", "PlanningModel", "RoundRecord"]
 
 
-class World(Protocol):
-    """What the loop needs from a simulated task (e.g. ``robot.point2d.world.Point2DWorld``).
+class World:
+    """What the loop needs from a simulated task (e.g. ``robot.point2d.world.Point2DWorld``), and its
+    optional capabilities with their defaults.
+
+    A world subclasses this and implements the required methods (:meth:`query_problem`,
+    :meth:`initial_starts`, :meth:`demonstrate`, :meth:`random_start`, :meth:`stabilizer`,
+    :meth:`success_rate`); it overrides an optional one where it has the capability.
 
     Attributes:
         task: the task description.
@@ -24,35 +30,53 @@ class World(Protocol):
             ``q_components``, ``n_draws``, ``qfit_max_iter``, ``extra_starts`` and
             ``solver_options`` (the planner's, see :func:`planner.problems.planner_kwargs`); optional
             ``tracker_anchor`` and ``tracker_axes``, the calibrated tracker's fit (:func:`kind_tracker`).
+        planning_model: optional: a method ``() -> PlanningModel``, the task's own model of a rollout
+            (:class:`~planner.planning_model.PlanningModel`) for rollout-aware strategies and the
+            monitors; ``None`` (the default): the world has none. Read on the class too (a world
+            kind's default strategy depends on it), so it is not a method returning ``None``.
+        units: optional: the length unit the world works in (``robot.units.LengthUnit``: states and
+            actions are the task file's divided by it; the loop never converts, its callers do).
     """
 
     task: object
     defaults: Mapping
+    planning_model: Callable[[], PlanningModel] | None = None
 
     def query_problem(self, policy: BGMMPolicy, **options) -> Problem:
         """The task's query problem for ``policy`` (``options``: e.g. ``beta``)."""
-        ...
+        raise NotImplementedError
 
-    def initial_starts(self) -> np.ndarray: ...
+    def initial_starts(self) -> np.ndarray:
+        """``(n, D)`` the starts of the first demonstrations."""
+        raise NotImplementedError
 
     def demonstrate(self, start):
         """A demonstration from ``start``, in the robot's own coordinates."""
-        ...
+        raise NotImplementedError
 
-    def random_start(self, rng: np.random.Generator) -> np.ndarray: ...
+    def random_start(self, rng: np.random.Generator) -> np.ndarray:
+        """``(D,)`` one start drawn from ``rng``."""
+        raise NotImplementedError
 
-    def stabilizer(self) -> LinearTracker: ...
+    def stabilizer(self) -> LinearTracker:
+        """The tracker the executed policy multiplies in (its fixed covariance)."""
+        raise NotImplementedError
 
-    def success_rate(self, policy) -> float: ...
+    def success_rate(self, policy) -> float:
+        """The fraction of the held-out starts from which ``policy`` succeeds in the simulated world."""
+        raise NotImplementedError
 
-    # optional: ``units``, the length unit the world works in (``robot.units.LengthUnit``: states and
-    # actions are the task file's divided by it; the loop never converts, its callers do);
-    # optional: ``to_policy_space(demonstration) -> Demonstration``, the demonstration in the
-    # coordinates the policy learns in (e.g. the Panda's cup pose), identity when absent;
-    # optional: ``planning_model() -> PlanningModel | None``, the task's own model of a
-    # rollout (``planner.strategies.PlanningModel``) for rollout-aware strategies and the monitor;
-    # optional: ``random_starts(rng, n, n_jobs) -> (n, D)``, ``n`` of ``random_start``'s draws at once
-    # (the same starts and the same ``rng`` state after), computed on ``n_jobs`` processes
+    # ------------------------------------------------------------------ optional capabilities
+
+    def to_policy_space(self, demonstration):
+        """The demonstration in the coordinates the policy learns in (e.g. the Panda's cup pose).
+        Default: the demonstration itself."""
+        return demonstration
+
+    def random_starts(self, rng: np.random.Generator, n: int, n_jobs: int = 1) -> np.ndarray:
+        """``(n, D)``: ``n`` of :meth:`random_start`'s draws at once, the same starts and the same ``rng``
+        state after (a world may compute them on ``n_jobs`` processes). Default: one by one."""
+        return np.array([self.random_start(rng) for _ in range(n)])
 
 
 @dataclass(frozen=True)

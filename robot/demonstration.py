@@ -103,7 +103,7 @@ class Rollout:
 
 @dataclass(frozen=True)
 class Outcomes:
-    """A task's planning model's predicted rollouts from a batch of starts (``planner.strategies.PlanningModel``).
+    """A task's planning model's predicted rollouts from a batch of starts (:class:`planner.planning_model.PlanningModel`).
 
     Attributes:
         starts: ``(N, D)`` starts.

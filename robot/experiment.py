@@ -87,7 +87,7 @@ def load_summary(folder: Path) -> dict:
     Raises:
         SessionError: the folder holds no experiment summary.
     """
-    from models.errors import SessionError
+    from robot.errors import SessionError
 
     try:
         summary = json.loads((Path(folder) / "queries.json").read_text(encoding="utf-8"))
@@ -126,7 +126,7 @@ def resume_runs(folder: Path, summary: dict, jobs: int | None = None) -> tuple[A
     Raises:
         SessionError: the summary lists no run, or a session folder is missing or damaged.
     """
-    from models.errors import SessionError
+    from robot.errors import SessionError
     from robot.session import Session
 
     if not summary["runs"]:

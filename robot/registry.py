@@ -1,11 +1,12 @@
 """The task kinds: for each ``kind``, where its pieces live (one entry per kind).
 
-A new task kind is one new package (``robot/<kind>/``: scene, teacher, rollout,
-world, the module assembling its query problem) and one entry in :data:`KINDS`.
+A new task kind is one new package (``robot/<kind>/``: its task and task-file parser,
+scene, teacher, rollout, world, the module assembling its query problem) and one entry
+in :data:`KINDS`.
 The pieces are named ``"module:attribute"`` and imported on first use, so that
 a kind's heavy dependencies (pinocchio, FCL, MuJoCo) load only when it is used.
 
-The world class carries the rest of the kind (see :class:`planner.loop.World`):
+The world class carries the rest of the kind (see :class:`planner.world.World`):
 its ``defaults`` (BGMM and planner settings) and ``query_problem(policy, **options)``
 (the kind's :class:`~planner.problems.Problem`, assembled from planner's terms
 and constraints).
@@ -41,13 +42,13 @@ class TaskKind:
     """Where one task kind's pieces live, each as ``"module:attribute"``.
 
     Attributes:
-        task: the task description class, ``from_dict(data, source) -> task``
-            (parses and checks what the data alone can tell).
+        task: the parser of the kind's task file, ``parse_task(data, source) -> task``
+            (checks what the data alone can tell; in ``robot/<kind>/task_file.py``).
         world: the simulated world class, ``World(task, seed=...)``, with the
-            kind's ``defaults`` and ``query_problem`` (:class:`planner.loop.World`).
+            kind's ``defaults`` and ``query_problem`` (:class:`planner.world.World`).
         validate: ``validate(task) -> None``, the load-time checks that need the
             kind's geometry, teacher or collision world; raises
-            :class:`~models.errors.TaskError` naming the source and the key
+            :class:`~robot.errors.TaskError` naming the source and the key
             (``None``: nothing beyond the data to check).
         figures: ``figures(learners, out) -> list[Path]``, the kind's own figures
             of a run (``learners``: ``(strategy, seed) -> ActiveLearner``).
@@ -64,10 +65,10 @@ class TaskKind:
 
 #: ``kind`` -> its pieces.
 KINDS: dict[str, TaskKind] = {
-    "point2d": TaskKind(task="robot.tasks.point2d:Point2DTask", world="robot.point2d.world:Point2DWorld",
+    "point2d": TaskKind(task="robot.point2d.task_file:parse_task", world="robot.point2d.world:Point2DWorld",
                         validate="robot.point2d.teacher:validate_task",
                         figures="robot.point2d.figures:run_figures", query_figure="robot.point2d.figures:query_figure"),
-    "panda": TaskKind(task="robot.tasks.panda:PandaTask", world="robot.panda.world:PandaWorld",
+    "panda": TaskKind(task="robot.panda.task_file:parse_task", world="robot.panda.world:PandaWorld",
                       validate="robot.panda.feasibility:validate_task", figures="robot.panda.world:render_queries",
                       query_figure="robot.panda.world:query_figure"),
 }

@@ -142,7 +142,7 @@ def test_active_learning_experiment_reduced(tmp_path):
 
 def test_a_query_the_teacher_cannot_serve_is_noted_and_the_next_one_offered():
     """The first query fails in the teacher (simulated by refusing it); the next-ranked one is used."""
-    from models.errors import DemonstrationError
+    from robot.errors import DemonstrationError
 
     class RefusingFirst(Point2DWorld):
         refused = None

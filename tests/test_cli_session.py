@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import run_queries
-from models.errors import TaskError
+from robot.errors import TaskError
 from planner.strategies import DEFAULT_STRATEGY
 from robot.tasks import load_task
 

@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from models.errors import DemonstrationFileError
+from robot.errors import DemonstrationFileError
 from robot.session.demo_files import DemonstrationReader
 from robot.tasks import load_task
 

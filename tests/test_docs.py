@@ -70,7 +70,7 @@ def test_every_numbered_citation_names_a_section_of_math_md():
 def test_every_named_citation_names_a_section_of_math_md():
     _, titles = _sections()
     named = [(p, m.group(1)) for p in _sources() for m in _NAMED.finditer(p.read_text(encoding="utf-8"))]
-    assert named, "no named citation found (robot/tasks/point2d.py cites \"Units\")"
+    assert named, "no named citation found (robot/point2d/task.py cites \"Units\")"
     missing = [f"{p.relative_to(ROOT)}: {t!r}" for p, t in named if t not in titles]
     assert not missing, "math.md sections cited by name but absent:\n" + "\n".join(missing)
 

@@ -66,13 +66,13 @@ def test_swept_area_of_two_parallel_segments_is_the_rectangle(lasa):
 
 
 def test_the_task_file_in_metres_is_the_millimetre_one_scaled(lasa):
-    from robot.tasks.point2d import Point2DTask
+    from robot.point2d.task_file import parse_task
 
     shape = lasa.load_shape("Sshape")
     mm, _ = lasa.task_table(shape, (0, 2, 4, 6), "mm")
     m, _ = lasa.task_table(shape, (0, 2, 4, 6), "m")
-    t_mm = Point2DTask.from_dict(tomllib.loads(mm))
-    t_m = Point2DTask.from_dict(tomllib.loads(m))
+    t_mm = parse_task(tomllib.loads(mm))
+    t_m = parse_task(tomllib.loads(m))
     a, b = t_mm.scaled(1e-3).to_dict(), t_m.to_dict()
     np.testing.assert_allclose(np.array(a["region"]["low"] + a["region"]["high"]),
                                np.array(b["region"]["low"] + b["region"]["high"]), rtol=1e-12)

@@ -98,7 +98,7 @@ def test_the_graph_sees_the_packages_and_their_imports():
     graph = _graph()
     assert {"models.bgmm", "planner.loop", "planner.qfit.fit", "robot.registry", "robot.tasks.loader"} <= set(graph)
     assert "planner.qfit.objective" in graph["planner.qfit.fit"]  # a relative import, resolved
-    assert "robot.panda.kinematics" in graph["robot.tasks.panda"]  # an import inside a method
+    assert "robot.panda.task" in graph["robot.panda.collision"]  # an import under TYPE_CHECKING
 
 
 def test_planner_and_models_import_no_robot():

@@ -7,12 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from models.errors import TaskError
+from robot.errors import TaskError
 from robot.point2d.planning_model import PointPlanningModel
 from robot.point2d.rollout import rollout
 from robot.point2d.world import Point2DWorld
 from robot.tasks import load_task
-from robot.tasks.point2d import Point2DTask, SimulatorConfig
+from robot.point2d.task import SimulatorConfig
+from robot.point2d.task_file import parse_task
 
 from tests.test_planning_model import _policy
 
@@ -29,13 +30,13 @@ def test_the_task_file_declares_the_dynamics_and_round_trips(tasks):
     _, wrong = tasks
     data = wrong.to_dict()
     assert data["dynamics"] == {"servo_rate": 100.0} and data["simulator"] == {"servo_rate": 20.0, "actuator_gain": 0.7}
-    assert Point2DTask.from_dict(data) == wrong
+    assert parse_task(data) == wrong
     assert wrong.scaled(1000.0).simulator == MISMATCH  # rates and gains carry no length
     for table, key, bad, match in (("dynamics", "servo_rate", 0.0, "servo_rate"), ("simulator", "actuator_gain", -1.0,
                                    "actuator_gain"), ("simulator", "servo_rate", 1e6, "<= 10000"),
                                    ("simulator", "mass", 1.0, "unknown key")):
         with pytest.raises(TaskError, match=match):
-            Point2DTask.from_dict(data | {table: {key: bad}})
+            parse_task(data | {table: {key: bad}})
 
 
 def test_the_planning_model_keeps_the_nominal_dynamics(tasks):

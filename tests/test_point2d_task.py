@@ -13,11 +13,15 @@ import pytest
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from models.errors import InvalidInputError, TaskError
-from robot.tasks import Point2DTask, load_task
+from models.errors import InvalidInputError
+
+from robot.errors import TaskError
+from robot.point2d.task import Point2DTask
+from robot.point2d.task_file import parse_task
+from robot.tasks import load_task
 from robot.tasks import loader
 from robot.point2d.held_out import held_out_starts
-from robot.tasks.point2d import Rectangle
+from robot.point2d.geometry import Rectangle
 
 BUILTIN_2D = ["reach2d", "reach2d_corridor"]
 
@@ -230,27 +234,27 @@ INVALID = [
                          ids=[f"{p}=<deleted>" if v is DELETE else f"{p}={v!r}" for p, v, _ in INVALID])
 def test_validation_errors_name_the_key(path, value, message):
     with pytest.raises(TaskError, match=r"^src\.toml: " + message):
-        Point2DTask.from_dict(mutate(path, value), "src.toml")
+        parse_task(mutate(path, value), "src.toml")
 
 
 def test_task_error_is_a_value_error():
     with pytest.raises(ValueError):
-        Point2DTask.from_dict(mutate("dt", 0.0), "x")
+        parse_task(mutate("dt", 0.0), "x")
 
 
 def test_base_dict_is_valid_and_round_trips():
-    task = Point2DTask.from_dict(base_dict(), "b")
-    assert Point2DTask.from_dict(task.to_dict(), "again") == task
+    task = parse_task(base_dict(), "b")
+    assert parse_task(task.to_dict(), "again") == task
     for name in BUILTIN_2D:
         t = load_task(name)
-        assert Point2DTask.from_dict(t.to_dict(), "again") == t
+        assert parse_task(t.to_dict(), "again") == t
 
 
 def test_a_task_without_demonstrations_has_no_starts_and_round_trips():
     d = base_dict()
     del d["demonstrations"]
-    task = Point2DTask.from_dict(d, "recorded")
-    assert task.starts.shape == (0, 2) and Point2DTask.from_dict(task.to_dict(), "again") == task
+    task = parse_task(d, "recorded")
+    assert task.starts.shape == (0, 2) and parse_task(task.to_dict(), "again") == task
     with pytest.raises(TaskError, match=r"^task 't' has no \[demonstrations\] starts: a simulated run needs them"):
         task.simulation_starts()
 
@@ -258,7 +262,7 @@ def test_a_task_without_demonstrations_has_no_starts_and_round_trips():
 def test_obstacle_free_task_is_allowed():
     d = base_dict()
     del d["obstacles"]
-    task = Point2DTask.from_dict(d, "free")
+    task = parse_task(d, "free")
     assert task.obstacles == ()
     assert task.signed_distance(np.zeros((3, 2))).shape == (3, 0)
     assert np.all(task.clearance(np.zeros((3, 2))) == np.inf)
@@ -293,7 +297,7 @@ def test_signed_distance_matches_dense_boundary(name):
 
 
 def test_signed_distance_hand_checked():
-    task = Point2DTask.from_dict(base_dict(), "b")  # one box: center (0, 0.3), half (0.1, 0.3)
+    task = parse_task(base_dict(), "b")  # one box: center (0, 0.3), half (0.1, 0.3)
     pts = np.array([[0.0, 0.3], [0.5, 0.3], [0.2, 0.7], [0.0, 0.55], [0.1, 0.0]])
     want = [-0.1, 0.4, math.hypot(0.1, 0.1), -0.05, 0.0]
     np.testing.assert_allclose(task.signed_distance(pts)[:, 0], want, atol=1e-12)
@@ -302,7 +306,7 @@ def test_signed_distance_hand_checked():
 
 
 def test_is_free_region_and_margin():
-    task = Point2DTask.from_dict(base_dict(), "b")
+    task = parse_task(base_dict(), "b")
     pts = np.array([[0.5, 0.3], [0.13, 0.3], [1.01, 0.0], [1.0, 1.0], [0.05, 0.3]])
     np.testing.assert_array_equal(task.is_free(pts), [True, True, False, True, False])
     np.testing.assert_array_equal(task.is_free(pts, margin=0.05), [True, False, False, True, False])
@@ -385,7 +389,7 @@ def test_tomls_parse_with_tomllib():
 
 
 def test_a_kind_that_is_not_a_string_is_a_clean_task_error():
-    from models.errors import TaskError
+    from robot.errors import TaskError
     from robot.tasks.loader import task_from_dict
 
     with pytest.raises(TaskError, match=r"unknown kind \['point2d'\]"):

@@ -11,7 +11,9 @@ import pytest
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from models.errors import DemonstrationError, InfeasibleError, InvalidInputError
+from models.errors import InfeasibleError, InvalidInputError
+
+from robot.errors import DemonstrationError
 from robot.point2d import (
     POINT_RADIUS,
     PointTeacher,
@@ -22,7 +24,9 @@ from robot.point2d import (
     scene_for,
     success_rate,
 )
-from robot.tasks import Point2DTask, load_task
+from robot.point2d.task import Point2DTask
+from robot.point2d.task_file import parse_task
+from robot.tasks import load_task
 
 BUILTIN_2D = ["reach2d", "reach2d_corridor"]
 
@@ -223,7 +227,7 @@ def test_planner_no_path_from_enclosed_pocket():
         "obstacles": [{"center": [0.0, 0.0], "half_size": [0.1, 1.2]}],
         "demonstrations": {"starts": [[-0.8, 0.0]]},
     }
-    task = Point2DTask.from_dict(d, "wall")
+    task = parse_task(d, "wall")
     teacher = PointTeacher(task)
     assert not teacher.planner.has_path(np.array([-0.8, 0.0]))
     with pytest.raises(InfeasibleError, match=r"no collision-free path from \[-0.8, 0.0\]"):

@@ -12,13 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from models.errors import DemonstrationFileError, SessionError, TaskError
+from robot.errors import DemonstrationFileError, SessionError, TaskError
 from planner.loop import ActiveLearner
 from robot.point2d import figures
 from robot.point2d.world import Point2DWorld
 from robot.session import Session, SessionSettings
 from robot.session.demo_files import DemonstrationReader, csv_bytes, npz_bytes, read_demonstrations
 from robot.tasks import load_task
+from robot.tasks.loader import task_from_dict
 
 FAST = dict(n_components=8, q_components=3)
 FULL = os.environ.get("ACTIVE_BGMM_FULL") == "1"
@@ -291,7 +292,7 @@ def test_a_task_without_demonstrations_teacher_or_held_out_runs_a_session(tmp_pa
     path.write_text(RECORDED_ONLY)
     task = load_task(path)
     assert task.starts.shape == (0, 2) and "demonstrations" not in task.to_dict()
-    assert type(task).from_dict(task.to_dict(), "again") == task
+    assert task_from_dict(task.to_dict(), "again") == task
     files = []
     for i, start in enumerate([(-0.8, -0.5), (-0.8, 0.0), (-0.6, -0.8)]):
         files.append(tmp_path / f"d{i}.csv")

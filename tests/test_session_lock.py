@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from models.errors import SessionBusyError, SessionError
+from robot.errors import SessionBusyError, SessionError
 from robot.point2d.world import Point2DWorld
 from robot.session import Session, SessionSettings
 from robot.session import atomic

@@ -13,7 +13,7 @@ from planner.strategies import STRATEGIES, CoverageStrategy, QueryContext, make_
 from planner.strategies.coverage import farthest_first, greedy_coverage
 from robot.point2d.world import Point2DWorld
 from robot.tasks import load_task
-from robot.tasks.point2d import Point2DTask
+from robot.point2d.task import Point2DTask
 
 LAYOUTS = ["reach2d", "reach2d_corridor", "reach2d_maze"]
 

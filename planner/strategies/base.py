@@ -4,29 +4,14 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar, Protocol
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 
 from models.errors import InvalidInputError
+from planner.planning_model import PlanningModel
 
 __all__ = ["PlanningModel", "QueryContext", "StrategyResult", "QueryStrategy"]
-
-
-class PlanningModel(Protocol):
-    """The task's own model of what a policy does from a start (no simulator, no teacher).
-
-    ``simulate(policy, starts)`` returns an object with a boolean ``success``
-    array ``(N,)`` and, with ``record=True``, ``paths`` (one ``(T_i + 1, D)``
-    array of visited states per start); see ``robot.point2d.planning_model``.
-    Optional: ``calibrated(demonstrations) -> PlanningModel``, the model with what it
-    identifies from the demonstrations the learner holds (the loop calls it at every
-    refit; e.g. the Panda's servo gain, ``robot.panda.planning_model``);
-    ``parallel(n_jobs) -> PlanningModel``, the same model with its rollouts split over
-    ``n_jobs`` processes and the same outcomes (the loop asks for its ``n_jobs``).
-    """
-
-    def simulate(self, policy, starts: np.ndarray, *, record: bool = False): ...
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from .model import HAND_FRAME, PandaModel
 from .oriented_box import OrientedBox
 
 if TYPE_CHECKING:
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task import PandaTask
 
 __all__ = ["CUP", "CollisionBody", "CollisionCallback", "CollisionWorld", "srdf_disabled_pairs"]
 

@@ -6,13 +6,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from models.errors import TaskError
+from robot.errors import TaskError
 
 from .collision import CollisionWorld
 from .model import load_panda
 
 if TYPE_CHECKING:
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task import PandaTask
 
 __all__ = ["REGION_CHECK_DRAWS", "feasibility_margin", "infeasibility", "validate_task"]
 

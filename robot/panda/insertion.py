@@ -17,7 +17,7 @@ from .model import HAND_FRAME, PandaModel, load_panda
 from .rollout import world_for
 
 if TYPE_CHECKING:
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task import PandaTask
 
 __all__ = ["choose_side", "goal_configuration", "insertion_path", "pre_insertion_point", "teacher_optimiser"]
 

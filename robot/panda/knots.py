@@ -10,14 +10,16 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from models.errors import DemonstrationError, SolverError
+from models.errors import SolverError
+
+from robot.errors import DemonstrationError
 
 from .collision import CollisionWorld
 from .kinematics import symbolic_fk
 from .model import HAND_FRAME, PandaModel
 
 if TYPE_CHECKING:
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task import PandaTask
 
 __all__ = ["KnotOptimiser", "KnotResult"]
 

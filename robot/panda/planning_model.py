@@ -46,6 +46,7 @@ import numpy as np
 
 from models.errors import InvalidInputError
 from planner.parallel import check_jobs
+from planner.planning_model import PlanningModel
 from robot.demonstration import Outcomes, RolloutBatch, SplitRollouts
 
 from .batch_collision import BatchCollisionCheck
@@ -54,7 +55,7 @@ from .kinematics import tilt
 from .rollout import REASONS
 
 if TYPE_CHECKING:
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task import PandaTask
 
 __all__ = ["VERDICTS", "ArmPlanningModel"]
 
@@ -62,8 +63,8 @@ __all__ = ["VERDICTS", "ArmPlanningModel"]
 VERDICTS = ("success", *REASONS)
 
 
-class ArmPlanningModel(SplitRollouts):
-    """Batched kinematic rollouts of a policy on a :class:`~robot.tasks.panda.PandaTask`.
+class ArmPlanningModel(SplitRollouts, PlanningModel):
+    """Batched kinematic rollouts of a policy on a :class:`~robot.panda.task.PandaTask`.
 
     Args:
         task: the task (target, tolerances, ``dt``, ``max_time``).

@@ -33,7 +33,7 @@ from .model import ARM_JOINTS, PandaModel, load_panda
 from .scene import build_scene, contacts, set_configuration
 
 if TYPE_CHECKING:
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task import PandaTask
 
 __all__ = [
     "MODES",

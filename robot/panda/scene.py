@@ -37,7 +37,7 @@ from .collision import CUP, srdf_disabled_pairs  # noqa: E402
 from .model import ARM_JOINTS, FINGER_OPENING, HAND_FRAME, PandaModel  # noqa: E402
 
 if TYPE_CHECKING:
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task import PandaTask
 
 __all__ = [
     "KP",

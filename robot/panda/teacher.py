@@ -50,7 +50,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from models.errors import DemonstrationError, InfeasibleError, InvalidInputError
+from models.errors import InfeasibleError, InvalidInputError
+
+from robot.errors import DemonstrationError
 from robot.demonstration import Demonstration
 
 from .collision import CollisionWorld
@@ -61,7 +63,7 @@ from .path import JointPath, densify
 from .rollout import ArmSimulation, scene_for, start_violation, world_for
 
 if TYPE_CHECKING:
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task import PandaTask
 
 __all__ = [
     "JointPath",

@@ -16,9 +16,10 @@ import numpy as np
 from models.errors import ActiveBGMMError, InfeasibleError, InvalidInputError, SolverError
 from models.poe import LinearTracker
 from planner.problems import Problem
+from planner.world import World
 from robot.units import IDENTITY
 from robot.demonstration import Demonstration, Rollout
-from robot.tasks.panda import HELD_OUT_N, HELD_OUT_SEED
+from robot.panda.task import HELD_OUT_N, HELD_OUT_SEED
 
 from .feasibility import feasibility_margin
 from .kinematics import symbolic_fk
@@ -32,12 +33,12 @@ from .task_space import CupFeatures, TaskSpacePolicy, to_task_space
 from .teacher import PandaTeacher, goal_configuration
 
 if TYPE_CHECKING:
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task import PandaTask
 
 __all__ = ["HELD_OUT_SEED", "N_HELD_OUT", "PandaWorld", "held_out_cache_path", "render_queries"]
 
 #: Number and seed of the held-out starts of a task that does not set ``[held_out]`` (one definition:
-#: :data:`robot.tasks.panda.HELD_OUT_N`, :data:`robot.tasks.panda.HELD_OUT_SEED`).
+#: :data:`robot.panda.task.HELD_OUT_N`, :data:`robot.panda.task.HELD_OUT_SEED`).
 N_HELD_OUT, HELD_OUT_SEED = HELD_OUT_N, HELD_OUT_SEED
 #: Bump when the generator changes, so that stale disk caches are not reused.
 _HELD_OUT_VERSION = 3
@@ -61,8 +62,8 @@ def held_out_cache_path(task: PandaTask) -> Path:
     return root / "active-bgmm-policies" / "panda" / f"held_out-{task.name}-{_task_key(task)}.npy"
 
 
-class PandaWorld:
-    """Everything the loop needs from the simulated Panda world (a :class:`planner.loop.World`).
+class PandaWorld(World):
+    """Everything the loop needs from the simulated Panda world (a :class:`planner.world.World`).
 
     With ``task.policy_space == "task"`` the loop learns ``p(v | φ)`` on the cup
     pose (:mod:`robot.panda.task_space`): :meth:`to_policy_space` maps a

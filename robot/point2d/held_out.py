@@ -8,7 +8,7 @@ import numpy as np
 
 from models.errors import InfeasibleError
 from robot.point2d.teacher import VisibilityPlanner
-from robot.tasks.point2d import Point2DTask
+from robot.point2d.task import Point2DTask
 
 __all__ = ["held_out_starts"]
 

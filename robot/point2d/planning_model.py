@@ -26,9 +26,10 @@ import math
 import numpy as np
 
 from models.errors import InvalidInputError
+from planner.planning_model import PlanningModel
 from robot.demonstration import Outcomes, RolloutBatch
 from robot.point2d.scene import MAX_TIMESTEP, POINT_RADIUS
-from robot.tasks.point2d import Point2DTask
+from robot.point2d.task import Point2DTask
 
 __all__ = ["VERDICTS", "Outcomes", "PointPlanningModel"]
 
@@ -36,7 +37,7 @@ __all__ = ["VERDICTS", "Outcomes", "PointPlanningModel"]
 VERDICTS = ("success", "collision", "left region", "timeout", "invalid action")
 
 
-class PointPlanningModel:
+class PointPlanningModel(PlanningModel):
     """Batched closed-form rollouts of a policy on a :class:`Point2DTask`.
 
     The dynamics are the task's nominal ones (``[dynamics]``: the servo rate ``k_v / m``), never the

@@ -10,7 +10,7 @@ import numpy as np
 from models.errors import InfeasibleError, InvalidInputError
 from robot.demonstration import Rollout
 from robot.point2d.scene import POINT_RADIUS, scene_for
-from robot.tasks.point2d import Point2DTask
+from robot.point2d.task import Point2DTask
 
 __all__ = ["Policy", "MODES", "REASONS", "rollout", "success_rate"]
 

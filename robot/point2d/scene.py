@@ -1,4 +1,4 @@
-r"""The MuJoCo world of a :class:`~robot.tasks.point2d.Point2DTask`.
+r"""The MuJoCo world of a :class:`~robot.point2d.task.Point2DTask`.
 
 A point mass (a small sphere) moves on two slide joints ``x`` and ``y`` in the
 plane ``z = 0``, driven by two velocity actuators. Each actuator applies the
@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from models.errors import InvalidInputError
-from robot.tasks.point2d import Point2DTask
+from robot.point2d.task import Point2DTask
 
 __all__ = ["POINT_RADIUS", "PointScene", "build_scene", "scene_for"]
 

@@ -13,10 +13,12 @@ import math
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from models.errors import DemonstrationError, InfeasibleError, InvalidInputError
+from models.errors import InfeasibleError, InvalidInputError
 from robot.demonstration import Demonstration
+from robot.errors import DemonstrationError, TaskError
 from robot.point2d.scene import POINT_RADIUS, scene_for
-from robot.tasks.point2d import Point2DTask, Rectangle
+from robot.point2d.geometry import Rectangle
+from robot.point2d.task import Point2DTask
 
 __all__ = ["VisibilityPlanner", "PathTracker", "PointTeacher"]
 
@@ -381,8 +383,6 @@ def validate_task(task: Point2DTask) -> None:
     Raises:
         TaskError: naming the source and the start.
     """
-    from models.errors import TaskError
-
     if not task.demonstration_starts:
         return
 

@@ -6,20 +6,21 @@ import numpy as np
 
 from models.poe import LinearTracker
 from planner.problems import Problem
+from planner.world import World
 from robot.demonstration import Demonstration
 from robot.point2d.held_out import held_out_starts
 from robot.point2d.planning_model import PointPlanningModel
 from robot.point2d.problem import DEFAULTS, point2d_problem
 from robot.point2d.rollout import rollout, success_rate
 from robot.point2d.teacher import PointTeacher
-from robot.tasks.point2d import Point2DTask
+from robot.point2d.task import Point2DTask
 from robot.units import LengthUnit
 
 __all__ = ["Point2DWorld"]
 
 
-class Point2DWorld:
-    """Everything the loop needs from the simulated 2D world (a :class:`planner.loop.World`).
+class Point2DWorld(World):
+    """Everything the loop needs from the simulated 2D world (a :class:`planner.world.World`).
 
     The world works on the task divided by its length unit (:attr:`Point2DTask.length_unit`,
     docs/math.md "Units"): every state, action, query and demonstration it takes or gives is in

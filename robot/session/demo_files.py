@@ -14,7 +14,7 @@ Without actions they are the forward finite differences of the states,
 
 the discrete dynamics ``x_{t+1} = x_t + dt u_t`` the simulated teacher records.
 
-Every check raises a :class:`~models.errors.DemonstrationFileError` whose message
+Every check raises a :class:`~robot.errors.DemonstrationFileError` whose message
 starts with the file and names the row (``row i`` counts samples from 0; a CSV
 message also gives its line): non-finite values, a state or action dimension that
 does not match the task, fewer than 2 samples, times that do not increase, a path
@@ -36,7 +36,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from models.errors import DemonstrationFileError
+from robot.errors import DemonstrationFileError
 from planner.defaults import TOLERANCE
 from robot.demonstration import Demonstration
 from robot.session.atomic import sha256_bytes

@@ -4,7 +4,7 @@ Every operation that changes a session reads the manifest, changes it and writes
 back; two such operations at once would each write a manifest without the other's
 change. :class:`SessionLock` makes them take turns: the second waits for the first
 (up to a timeout, :data:`DEFAULT_TIMEOUT` = 10 s unless given) and then works on the
-manifest the first committed, or fails with :class:`~models.errors.SessionBusyError`
+manifest the first committed, or fails with :class:`~robot.errors.SessionBusyError`
 ("session in use by pid ...").
 
 Mechanism: an exclusive ``fcntl.flock`` on ``DIR/session.lock``, chosen over creating the
@@ -45,13 +45,13 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Callable, TypeVar
 
-from models.errors import SessionBusyError, SessionError
+from robot.errors import SessionBusyError, SessionError
 
 __all__ = ["SessionLock", "StaleLockWarning", "LOCK_FILE", "DEFAULT_TIMEOUT", "exclusive"]
 
 LOCK_FILE = "session.lock"
 #: Seconds a writer waits for the lock by default: a few of the 2D tasks' refits. A ``next``
-#: that plans for longer makes the others fail with :class:`~models.errors.SessionBusyError`.
+#: that plans for longer makes the others fail with :class:`~robot.errors.SessionBusyError`.
 DEFAULT_TIMEOUT = 10.0
 #: Seconds between two attempts while waiting.
 POLL_INTERVAL = 0.05

@@ -40,7 +40,9 @@ from typing import Any, Iterable, Iterator
 
 import numpy as np
 
-from models.errors import ActiveBGMMError, SessionError, TaskError
+from models.errors import ActiveBGMMError
+
+from robot.errors import SessionError, TaskError
 from robot.demonstration import Demonstration
 from robot.session.atomic import remove_temporaries, sha256_bytes, write_bytes_atomic, write_json_atomic
 from robot.session.demo_files import DemonstrationReader, RecordedDemonstration, npz_bytes, read_demonstrations
@@ -77,7 +79,7 @@ class Session(SimulatedRuns):
     Attributes:
         lock_timeout: seconds an operation that changes the session waits for another
             process's to end (:class:`~robot.session.lock.SessionLock`) before failing with
-            :class:`~models.errors.SessionBusyError`.
+            :class:`~robot.errors.SessionBusyError`.
     """
 
     lock_timeout: float = DEFAULT_TIMEOUT
@@ -275,7 +277,7 @@ class Session(SimulatedRuns):
 
     @exclusive
     def _add(self, records: list[RecordedDemonstration]) -> AddResult:
-        from models.errors import DemonstrationFileError
+        from robot.errors import DemonstrationFileError
 
         for e in self._manifest["demonstrations"]:
             for rec in records:

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from models.errors import SessionError
+from robot.errors import SessionError
 from robot.session.atomic import write_json_atomic
 from robot.session.demo_files import DemonstrationReader
 from robot.session.lock import exclusive

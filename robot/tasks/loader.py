@@ -7,14 +7,14 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from models.errors import TaskError
+from robot.errors import TaskError
 from robot.registry import KINDS, resolve
 
 __all__ = ["TASK_KINDS", "ALIASES", "builtin_task_names", "load_task", "task_from_dict"]
 
-#: ``kind`` -> ``"module:Class"`` of its task description (from :data:`robot.registry.KINDS`);
-#: the class provides ``from_dict(data, source)``. Imported lazily so that a
-#: kind's heavy dependencies load only when used.
+#: ``kind`` -> ``"module:function"`` of its task-file parser, ``parse_task(data, source)``
+#: (from :data:`robot.registry.KINDS`). Imported lazily so that a kind's heavy
+#: dependencies load only when used.
 TASK_KINDS: dict[str, str] = {kind: entry.task for kind, entry in KINDS.items()}
 
 #: Short names of built-in task files.
@@ -79,7 +79,7 @@ def load_task(name_or_path: str | Path) -> Any:
 def task_from_dict(data: dict, source: str = "<dict>") -> Any:
     """Build and check a task from a parsed table, dispatching on its ``kind``.
 
-    ``TASK_KINDS[kind].from_dict(data, source)`` parses it and checks what the
+    ``TASK_KINDS[kind](data, source)`` parses it and checks what the
     data alone can tell; then the kind's ``validate`` hook
     (:class:`robot.registry.TaskKind`) makes the checks that need its geometry,
     teacher or collision world.
@@ -96,12 +96,12 @@ def task_from_dict(data: dict, source: str = "<dict>") -> Any:
             f"{source}: unknown kind {kind!r} (known kinds: {', '.join(sorted(TASK_KINDS))})"
         )
     try:
-        cls = resolve(TASK_KINDS[kind])
+        parse = resolve(TASK_KINDS[kind])
     except (ImportError, AttributeError) as e:
         raise TaskError(
             f"{source}: task kind {kind!r} needs {TASK_KINDS[kind]}, which failed to import: {e}"
         ) from e
-    task = cls.from_dict(data, source)
+    task = parse(data, source)
     validate = KINDS[kind].validate if kind in KINDS else None
     if validate is not None:
         resolve(validate)(task)

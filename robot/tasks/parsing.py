@@ -7,7 +7,7 @@ import re
 from pathlib import PurePath
 from typing import Any
 
-from models.errors import TaskError
+from robot.errors import TaskError
 
 __all__ = ["TableParser"]
 

@@ -10,11 +10,13 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from models.errors import TaskError
+from robot.errors import TaskError
 from robot.panda import HAND_FRAME, CollisionCallback, CollisionWorld, load_panda, solve_cup_ik, symbolic_fk, tilt
 from robot.panda.feasibility import infeasibility
 from robot.tasks.loader import task_from_dict
-from robot.tasks.panda import SIDES, PandaTask
+from robot.panda.geometry import SIDES
+from robot.panda.task import PandaTask
+from robot.panda.task_file import parse_task
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +96,7 @@ def test_target_ik_from_a_start(task, world):
 
 
 def test_to_dict_round_trip(task):
-    again = PandaTask.from_dict(task.to_dict(), "round-trip")
+    again = parse_task(task.to_dict(), "round-trip")
     assert again.to_dict() == task.to_dict()
 
 
@@ -138,7 +140,7 @@ def _edit(raw: dict, path: str, value) -> dict:
 )
 def test_bad_values_name_the_key(raw, path, value, message):
     with pytest.raises(TaskError, match=message) as info:
-        PandaTask.from_dict(_edit(raw, path, value), "bad.toml")
+        parse_task(_edit(raw, path, value), "bad.toml")
     assert str(info.value).startswith("bad.toml: ")
 
 
@@ -146,21 +148,21 @@ def test_missing_key_is_named(raw):
     data = copy.deepcopy(raw)
     del data["cup"]["radius"]
     with pytest.raises(TaskError, match=r"missing key cup\.radius"):
-        PandaTask.from_dict(data, "bad.toml")
+        parse_task(data, "bad.toml")
 
 
 def test_start_outside_joint_limits_is_named(raw):
     starts = copy.deepcopy(raw["demonstrations"]["starts"])
     starts[3][3] = 0.5
     with pytest.raises(TaskError, match=r"demonstrations\.starts\[3\]: panda_joint4 = 0\.5000 rad outside its limits"):
-        PandaTask.from_dict(_edit(raw, "demonstrations.starts", starts), "bad.toml")
+        parse_task(_edit(raw, "demonstrations.starts", starts), "bad.toml")
 
 
 def test_start_not_upright_is_named(raw):
     starts = copy.deepcopy(raw["demonstrations"]["starts"])
     starts[2] = [0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4]  # hand pointing down
     with pytest.raises(TaskError, match=r"demonstrations\.starts\[2\]: cup not upright \(tilt 1\.57"):
-        PandaTask.from_dict(_edit(raw, "demonstrations.starts", starts), "bad.toml")
+        parse_task(_edit(raw, "demonstrations.starts", starts), "bad.toml")
 
 
 def test_start_in_collision_names_the_bodies(raw, task):
@@ -176,7 +178,7 @@ def test_start_in_collision_names_the_bodies(raw, task):
 def test_bad_goal_configuration_is_named(raw, task):
     data = _edit(raw, "target.configuration", task.starts[0].tolist())
     with pytest.raises(TaskError, match=r"target\.configuration puts the cup .* from target\.position"):
-        PandaTask.from_dict(data, "bad.toml")
+        parse_task(data, "bad.toml")
 
 
 def test_reached_and_box_helpers(task):

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from models.errors import TaskError
+from robot.errors import TaskError
 from robot.panda.feasibility import feasibility_margin, infeasibility
 from robot.panda.kinematics import frame_pose, tilt
 from robot.panda.model import HAND_FRAME

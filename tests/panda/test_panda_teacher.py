@@ -137,11 +137,11 @@ def test_planned_path_respects_the_speed_profile(task, world):
 
 def test_goal_configuration_by_ik_when_the_task_has_none(task):
     from robot.panda.teacher import goal_configuration
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task_file import parse_task
 
     data = task.to_dict()
     del data["target"]["configuration"]
-    other = PandaTask.from_dict(data, "no-goal-configuration")
+    other = parse_task(data, "no-goal-configuration")
     q = goal_configuration(other)
     assert np.linalg.norm(other.cup_pose(q)[0] - other.target.position) < 1e-3
     assert infeasibility(other, q) is None
@@ -152,12 +152,12 @@ def test_goal_configuration_by_ik_when_the_task_has_none(task):
 def test_goal_configuration_of_a_raised_target_keeps_the_posture_family(task):
     """4 cm higher: IPOPT from the start with the nearest cup alone swung joint 1 to 2.43 rad (measured)."""
     from robot.panda.teacher import goal_configuration
-    from robot.tasks.panda import PandaTask
+    from robot.panda.task_file import parse_task
 
     data = task.to_dict()
     del data["target"]["configuration"]
     data["target"]["position"] = [0.6, 0.0, 0.395]
-    other = PandaTask.from_dict(data, "raised-target")
+    other = parse_task(data, "raised-target")
     q = goal_configuration(other)
     assert np.linalg.norm(other.cup_pose(q)[0] - other.target.position) < 1e-3
     assert infeasibility(other, q) is None
