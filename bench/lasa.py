@@ -72,7 +72,6 @@ import argparse
 import contextlib
 import io
 import json
-import math
 import os
 import platform
 import sys
@@ -81,11 +80,16 @@ import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # its metrics and report, when loaded by path
+
+from lasa_baselines import Path2D, euler_path, fit_gmr  # noqa: E402,F401
+from lasa_metrics import CURVE_POINTS, closest_point_error, dtw_distance, swept_area  # noqa: E402,F401
+from lasa_report import OURS, compare, figure, shape_means, table, targets  # noqa: E402,F401
 
 __all__ = ["Fitted", "fit", "rollout_executed", "bgmm_velocity", "SHAPES", "QUICK_SHAPES", "load_shape",
            "task_table", "dtw_distance", "closest_point_error", "swept_area", "run_shape", "main"]
@@ -108,13 +112,6 @@ class Fitted:
     learner: Any
     n_components: int
     fit_seconds: float
-
-
-class Path2D(NamedTuple):
-    """A rolled-out path: ``states`` ``(T, 2)`` (first row the start) and why it stopped (``""``: reached)."""
-
-    states: np.ndarray
-    reason: str
 
 
 def fit(task_path: Path, demo_files: list[Path], folder: Path) -> Fitted:
@@ -163,8 +160,6 @@ GOAL_TOLERANCE = 0.01
 SPEED_MARGIN = 1.5
 #: rollout.max_time = TIME_FACTOR x the longest demonstration's duration.
 TIME_FACTOR = 2.0
-#: Points of the resampled curves of the closest-point error and the swept area.
-CURVE_POINTS = 200
 
 
 @dataclass(frozen=True)
@@ -234,110 +229,7 @@ def training_pairs(shape: Shape, train: tuple[int, ...]) -> list[tuple[np.ndarra
     return [(shape.pos[i][::STRIDE], shape.vel[i][::STRIDE]) for i in train]
 
 
-# ============================================================================ baselines and integration
-
-
-def euler_path(velocity: Callable[[np.ndarray], np.ndarray], start: np.ndarray, task_mm: dict, f: float) -> Path2D:
-    """``x_{t+1} = x_t + dt clip(v(x_t))`` in file units (``f`` per mm), with the rollout's stopping rules."""
-    dt, limit, tol = task_mm["dt"], task_mm["max_speed"] * f, task_mm["tolerance"] * f
-    low, high = task_mm["low"] * f, task_mm["high"] * f
-    x = np.asarray(start, dtype=float)
-    states, reason = [x], "timeout"
-    for _ in range(math.ceil(task_mm["max_time"] / dt - 1e-9)):
-        if math.hypot(x[0], x[1]) <= tol:
-            reason = ""
-            break
-        u = np.asarray(velocity(x), dtype=float)
-        if not np.all(np.isfinite(u)):
-            reason = "invalid action"
-            break
-        x = x + dt * np.clip(u, -limit, limit)
-        states.append(x)
-        if np.any(x < low) or np.any(x > high):
-            reason = "left region"
-            break
-    else:
-        if math.hypot(x[0], x[1]) <= tol:
-            reason = ""
-    return Path2D(np.array(states), reason)
-
-
-def fit_gmr(pairs: list[tuple[np.ndarray, np.ndarray]], n_components: int, f: float, seed: int = 0):
-    """``gmr.GMM`` on ``[x, u]`` in millimetres whatever the file unit ``f`` (gmr is not unit-invariant: its
-    k-means++ start and covariance regularisation are absolute numbers), as a velocity in file units;
-    returns ``(velocity, seconds)``."""
-    from gmr import GMM
-
-    data = np.concatenate([np.hstack([x, u]) for x, u in pairs])
-    t0 = time.perf_counter()
-    gmm = GMM(n_components=n_components, random_state=seed).from_samples(data, init_params="kmeans++")
-    seconds = time.perf_counter() - t0
-    return (lambda x: f * gmm.predict(np.array([0, 1]), np.asarray(x, float)[None] / f)[0]), seconds
-
-
 # ============================================================================ metrics
-
-
-def dtw_distance(a: np.ndarray, b: np.ndarray) -> float:
-    r"""Dynamic time warping: the mean Euclidean distance per aligned pair on the optimal warping path.
-
-    With :math:`d_{ij} = \lVert a_i - b_j \rVert` and :math:`D_{ij} = d_{ij} + \min(D_{i-1,j},
-    D_{i,j-1}, D_{i-1,j-1})`, the optimal path ends at :math:`D_{n-1,m-1}`; the result divides it by
-    that path's number of pairs (ties resolved diagonal first, then ``i-1``, then ``j-1``).
-    """
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
-    n, m = d.shape
-    cost = np.full((n + 1, m + 1), np.inf)
-    count = np.zeros((n + 1, m + 1), dtype=int)
-    cost[0, 0] = 0.0
-    for i in range(1, n + 1):
-        for j in range(1, m + 1):
-            diag, up, left = cost[i - 1, j - 1], cost[i - 1, j], cost[i, j - 1]
-            if diag <= up and diag <= left:
-                c, k = diag, count[i - 1, j - 1]
-            elif up <= left:
-                c, k = up, count[i - 1, j]
-            else:
-                c, k = left, count[i, j - 1]
-            cost[i, j] = c + d[i - 1, j - 1]
-            count[i, j] = k + 1
-    return float(cost[n, m] / count[n, m])
-
-
-def resample_arclength(p: np.ndarray, n: int) -> np.ndarray:
-    """``n`` points equally spaced along the polyline ``p`` ``(T, 2)`` by arc length."""
-    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if s[-1] <= 0:
-        return np.repeat(p[:1], n, axis=0)
-    q = np.linspace(0.0, s[-1], n)
-    return np.stack([np.interp(q, s, p[:, k]) for k in range(2)], axis=1)
-
-
-def resample_time(p: np.ndarray, n: int) -> np.ndarray:
-    """``n`` points of ``p`` ``(T, 2)`` at equally spaced normalised times (linear interpolation)."""
-    s = np.linspace(0.0, 1.0, len(p))
-    q = np.linspace(0.0, 1.0, n)
-    return np.stack([np.interp(q, s, p[:, k]) for k in range(2)], axis=1)
-
-
-def closest_point_error(a: np.ndarray, b: np.ndarray) -> float:
-    """Symmetric closest-point error: ``(mean_i min_j |a_i - b_j| + mean_j min_i |a_i - b_j|) / 2`` on the
-    curves resampled by arc length."""
-    a, b = resample_arclength(a, CURVE_POINTS), resample_arclength(b, CURVE_POINTS)
-    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
-    return float(0.5 * (d.min(axis=1).mean() + d.min(axis=0).mean()))
-
-
-def swept_area(a: np.ndarray, b: np.ndarray) -> float:
-    """Swept-error area: the summed areas of the quadrilaterals ``a_i, a_{i+1}, b_{i+1}, b_i`` of the two
-    curves resampled at equal normalised times (each quadrilateral's absolute shoelace area)."""
-    a, b = resample_time(a, CURVE_POINTS), resample_time(b, CURVE_POINTS)
-    quad = np.stack([a[:-1], a[1:], b[1:], b[:-1]], axis=1)
-    x, y = quad[..., 0], quad[..., 1]
-    area = 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1))
-    return float(area.sum())
 
 
 def metrics(path_mm: np.ndarray, demo_mm: np.ndarray, tol_mm: float) -> dict:
@@ -392,100 +284,6 @@ def _run_shape(name: str, split: str, unit: str) -> dict:
     return {"rows": rows, "paths": paths, "train_plot": [p for p in shape.pos]}
 
 
-# ============================================================================ summary
-
-
-def shape_means(rows: list[dict]) -> dict:
-    """``{shape: {method: {metric: mean over the shape's rollouts}}}``."""
-    out: dict = {}
-    for r in rows:
-        out.setdefault(r["shape"], {}).setdefault(r["method"], []).append(r)
-    keys = ("dtw", "closest", "swept_area", "final", "reached", "fit_s", "rollout_s", "n_components")
-    return {s: {m: {k: float(np.mean([r[k] for r in rs])) for k in keys} | {"n": len(rs)} for m, rs in ms.items()}
-            for s, ms in out.items()}
-
-
-def targets(means: dict, rows: list[dict], n_shapes_total: int = 30) -> dict:
-    """The benchmark's targets, evaluated on the shapes run (the 24-of-30 rule scaled to their number)."""
-    ratios = {s: m["executed"]["dtw"] / m["gmr"]["dtw"] for s, m in means.items()}
-    wins = sum(r <= 1.0 for r in ratios.values())
-    need = math.ceil(24 / n_shapes_total * len(ratios))
-    executed = [r for r in rows if r["method"] == "executed"]
-    reached = sum(r["reached"] for r in executed)
-    median = float(np.median(list(ratios.values())))
-    return {
-        "dtw_wins": {"value": f"{wins} of {len(ratios)}", "need": f">= {need}", "met": wins >= need},
-        "dtw_median_ratio": {"value": round(median, 3), "need": "<= 1.0", "met": median <= 1.0},
-        "executed_reached": {"value": f"{reached} of {len(executed)}", "need": "all",
-                             "met": reached == len(executed)},
-    }
-
-
-def table(means: dict, unit: str, timing: bool = True) -> str:
-    """The markdown table of the per-shape means (mm; DTW ratio = executed / gmr; ``timing``: the fit times'
-    columns)."""
-    head = ("| shape | K | DTW exec | DTW bgmm | DTW gmr | exec/gmr | closest exec | closest gmr | "
-            "final exec | reached exec | reached bgmm | reached gmr | fit s ours | fit s gmr |")
-    if not timing:
-        head = head.rsplit(" fit s ours", 1)[0]
-    lines = [f"Task written in {unit}; every length in mm.", "", head, "|" + "---|" * head[1:].count("|")]
-    for s, m in means.items():
-        e, b, g = m["executed"], m["bgmm"], m["gmr"]
-
-        def frac(x):
-            return f"{round(x['reached'] * x['n'])}/{x['n']}"
-
-        times = f" {e['fit_s']:.1f} | {g['fit_s']:.1f} |" if timing else ""
-        lines.append(f"| {s} | {e['n_components']:.1f} | {e['dtw']:.2f} | {b['dtw']:.2f} | {g['dtw']:.2f} | "
-                     f"{e['dtw'] / g['dtw']:.2f} | {e['closest']:.2f} | {g['closest']:.2f} | {e['final']:.2f} | "
-                     f"{frac(e)} | {frac(b)} | {frac(g)} |{times}")
-    cols = [np.mean([m[a][k] for m in means.values()]) for a, k in
-            (("executed", "dtw"), ("bgmm", "dtw"), ("gmr", "dtw"))]
-    ratio = np.median([m["executed"]["dtw"] / m["gmr"]["dtw"] for m in means.values()])
-    lines.append(f"| mean | | {cols[0]:.2f} | {cols[1]:.2f} | {cols[2]:.2f} | {ratio:.2f} (median) |"
-                 + " |" * (head[1:].count("|") - 6))
-    return "\n".join(lines)
-
-
-def figure(groups: dict[str, list[dict]], path: Path) -> None:
-    """Rollouts from the held-out starts over the demonstrations: one panel per shape, one block of rows per
-    entry of ``groups`` (``unit -> run_shape results``; the unit is in the titles when there are several)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    n = max(len(r) for r in groups.values())
-    cols = min(n, 6)
-    block = math.ceil(n / cols)
-    rows = block * len(groups)
-    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.6 * rows + 0.4), squeeze=False)
-    for ax in axes.flat:
-        ax.axis("off")
-    colors = {"executed": "tab:blue", "bgmm": "tab:orange", "gmr": "tab:green"}
-    for g, (unit, results) in enumerate(groups.items()):
-        for k, res in enumerate(results):
-            ax = axes[g * block + k // cols, k % cols]
-            ax.axis("on")
-            for p in res["train_plot"]:
-                ax.plot(p[:, 0], p[:, 1], color="0.75", lw=1.5)
-            for p in res["paths"]:
-                ax.plot(p["states"][:, 0], p["states"][:, 1], color=colors[p["method"]], lw=0.9)
-            ax.plot([0], [0], "k*", ms=6)
-            label = f" (task in {unit})" if len(groups) > 1 else ""
-            ax.set_title(res["rows"][0]["shape"] + label, fontsize=8)
-            ax.set_aspect("equal")
-            ax.set_xticks([])
-            ax.set_yticks([])
-    handles = [plt.Line2D([], [], color="0.75", label="human demonstrations")] + [
-        plt.Line2D([], [], color=c, label=m) for m, c in colors.items()]
-    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=8)
-    fig.tight_layout(rect=(0, 0.4 / (2.6 * rows + 0.4), 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 # ============================================================================ main
 
 
@@ -493,21 +291,6 @@ def run(shapes: list[str], split: str, unit: str, jobs: int) -> list[dict]:
     from planner.parallel import fork_map
 
     return fork_map(lambda s: run_shape(s, split, unit), shapes, jobs, what="LASA shapes")
-
-
-#: The methods of this tool, which the unit comparison holds to the same numbers (gmr, the peer, is fit in
-#: millimetres in both runs; its Euler paths differ by rounding where they diverge).
-OURS = ("executed", "bgmm")
-
-
-def compare(a: list[dict], b: list[dict], methods=OURS) -> dict:
-    """Largest relative difference of each metric between two runs' rows (same order) of ``methods``,
-    and how many rollouts' goal verdicts differ."""
-    keys = ("dtw", "closest", "swept_area", "final")
-    pairs = [(x, y) for x, y in zip(a, b) if x["method"] in methods]
-    worst = {k: max(abs(x[k] - y[k]) / max(abs(x[k]), 1e-12) for x, y in pairs) for k in keys}
-    reached = sum(x["reached"] != y["reached"] for x, y in pairs)
-    return {"methods": list(methods), "max_relative_difference": worst, "reached_differs": reached}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,7 +17,7 @@ the task's held-out starts (``[held_out]`` in the task file; ``--held-out`` and
 ``--evaluator`` then do not apply), and the oracle is not available.
 
 Held-out success on the 2D layouts is judged by the planning model (``--evaluator model``, the
-point dynamics and rectangles in closed form; ``tests/test_planning_model.py``
+point dynamics and rectangles in closed form; ``tests/robot/point2d/test_planning_model.py``
 pins its agreement with MuJoCo) or by MuJoCo rollouts (``--evaluator mujoco``,
 ~15x slower). Strategies never see the held-out starts or the evaluator.
 

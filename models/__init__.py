@@ -11,7 +11,8 @@ from .errors import (
     NotFittedError,
     SolverError,
 )
-from .mixtures import GaussianMixture, PairwiseEigen, ScaledCovariances, StudentTMixture
+from .covariances import PairwiseEigen, ScaledCovariances
+from .mixtures import GaussianMixture, StudentTMixture
 from .poe import CalibratedTracker, LinearTracker, ProductOfExperts
 
 __all__ = [

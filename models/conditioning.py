@@ -12,7 +12,7 @@ Math (math.md §2–4), per component with scale ``S``, dof ``ν'`` and ``Dx`` i
 
 Every conditional scale is a fixed matrix ``S_s,k`` times a per-state scalar,
 so the pair eigenbases of the ``S_s,k`` are computed once
-(:class:`~models.mixtures.PairwiseEigen`) and reused by :func:`models.renyi2`.
+(:class:`~models.covariances.PairwiseEigen`) and reused by :func:`models.renyi2`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ import numpy as np
 
 from ._validation import as_finite_array, frozen, logsumexp
 from .errors import InvalidInputError
-from .mixtures import GaussianMixture, PairwiseEigen, ScaledCovariances, StudentTMixture, student_t_logpdf
+from .covariances import PairwiseEigen, ScaledCovariances
+from .mixtures import GaussianMixture, StudentTMixture, student_t_logpdf
 
 __all__ = ["ConditionalTMixture", "TMixtureConditioner", "EPISTEMIC_JITTER", "PARTS"]
 

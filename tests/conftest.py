@@ -1,6 +1,8 @@
 """Test setup shared by every test module.
 
-* The repository root is put on ``sys.path`` so ``pytest`` works without installing the package.
+* The repository root is put on ``sys.path`` so ``pytest`` works without installing the package, and
+  ``tests/`` so that the test modules in its sub-folders (one per package) import the shared helpers
+  (``_finite_differences``, ``_references``).
 * BLAS runs single-threaded: the models use many tiny matrices, for which thread start-up
   dominates (a BGMM fit is ~7x slower with two busy threads than with one).
 * MuJoCo renders offscreen with EGL unless ``MUJOCO_GL`` says otherwise (set before any test
@@ -22,8 +24,9 @@ import scipy.linalg  # noqa: F401  (same: scipy bundles its own BLAS)
 from threadpoolctl import threadpool_limits
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+for path in (ROOT, ROOT / "tests"):
+    if str(path) not in sys.path:
+        sys.path.insert(0, str(path))
 
 threadpool_limits(limits=1, user_api="blas")
 

@@ -1,4 +1,5 @@
-"""The layers import downward only: models <- planner <- robot, and no module imports itself back.
+"""The layers import downward only: models <- planner <- robot, and no module imports itself back;
+each task kind is one package that the loader reaches through the registry only; no file is over 400 lines.
 
 The graph is read from the source with ``ast``: every ``import`` statement of
 a module counts, at the top, inside functions and under ``TYPE_CHECKING``
@@ -99,6 +100,7 @@ def test_the_graph_sees_the_packages_and_their_imports():
     assert {"models.bgmm", "planner.loop", "planner.qfit.fit", "robot.registry", "robot.tasks.loader"} <= set(graph)
     assert "planner.qfit.objective" in graph["planner.qfit.fit"]  # a relative import, resolved
     assert "robot.panda.task" in graph["robot.panda.collision"]  # an import under TYPE_CHECKING
+    assert "robot.panda.scene" in graph["robot.panda.world"]  # an import inside a function
 
 
 def test_planner_and_models_import_no_robot():
@@ -131,3 +133,47 @@ def test_importing_planner_loads_no_robot_nor_its_libraries():
     )
     res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert json.loads(res.stdout.strip().splitlines()[-1]) == []
+
+
+def _kinds() -> list[str]:
+    """The task kinds: the packages ``robot/<kind>/`` with a task-file parser."""
+    return sorted(p.parent.name for p in (ROOT / "robot").glob("*/task_file.py"))
+
+
+def test_the_kinds_are_the_registrys_and_each_is_one_package():
+    from robot.registry import KINDS
+
+    assert _kinds() == sorted(KINDS) and _kinds()
+    for kind, entry in KINDS.items():
+        assert entry.task == f"robot.{kind}.task_file:parse_task"
+        assert (ROOT / "robot" / kind / "task.py").is_file()
+    assert not sorted(k for k in _kinds() if (ROOT / "robot" / "tasks" / f"{k}.py").exists())
+
+
+def test_the_loader_imports_no_kind_and_the_kinds_import_no_other_kind():
+    """``robot.tasks`` (the loader and what the kinds share) reaches a kind only through the registry's
+    names, so no import runs from a kind into ``robot.tasks`` and back; a kind imports no other kind."""
+    graph, kinds = _graph(), _kinds()
+
+    def kind_of(module: str) -> str | None:
+        parts = module.split(".")
+        return parts[1] if len(parts) > 1 and parts[0] == "robot" and parts[1] in kinds else None
+
+    back = sorted((m, t) for m, ts in graph.items() if m.startswith(("robot.tasks.", "robot.registry"))
+                  or m == "robot.tasks" for t in ts if kind_of(t))
+    assert not back, f"imports of a kind from the loader: {back}"
+    across = sorted((m, t) for m, ts in graph.items() if kind_of(m) for t in ts if kind_of(t) not in (None, kind_of(m)))
+    assert not across, f"imports between kinds: {across}"
+
+
+#: Files still over the limit, each to be split (the test fails when one is no longer over it).
+_LONG_FILES = {"bench/learning_curves.py"}
+
+
+def test_no_python_file_is_over_400_lines():
+    files = [p for p in ROOT.rglob("*.py") if not any(part.startswith(".") for part in p.relative_to(ROOT).parts)]
+    lengths = {str(p.relative_to(ROOT)): len(p.read_text(encoding="utf-8").splitlines()) for p in files}
+    assert len(lengths) > 100
+    long = sorted(f"{f} ({n} lines)" for f, n in lengths.items() if n > 400 and f not in _LONG_FILES)
+    assert not long, "files over 400 lines: " + ", ".join(long)
+    assert all(lengths.get(f, 0) > 400 for f in _LONG_FILES), "a file of _LONG_FILES is no longer over 400 lines"

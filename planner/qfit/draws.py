@@ -1,10 +1,12 @@
-"""The fixed draws of the q fit: standard normal, standardised per component."""
+"""The fixed draws of the q fit (standard normal, standardised per component) and its spread-out start."""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["moment_matched_draws"]
+from models.mixtures import GaussianMixture
+
+__all__ = ["box_spread_mixture", "moment_matched_draws"]
 
 
 def moment_matched_draws(rng: np.random.Generator, k: int, d: int, n: int) -> np.ndarray:
@@ -35,3 +37,20 @@ def moment_matched_draws(rng: np.random.Generator, k: int, d: int, n: int) -> np
         vals, vecs = np.linalg.eigh(cov)
         eps[m] = (vecs / np.sqrt(vals)) @ vecs.T @ eps[m]
     return eps
+
+
+def box_spread_mixture(low: np.ndarray, high: np.ndarray, k: int, min_std: float,
+                       rng: np.random.Generator) -> GaussianMixture:
+    """Spread ``k`` equal-weight components over the box ``[low, high]`` ``(D,)``.
+
+    Means: a Latin hypercube (one mean per stratum of every axis, at a
+    random position inside it). Covariances: diagonal with std
+    ``(high - low) / (2 K^(1/D))`` per axis (clipped below by ``min_std``).
+    """
+    d = len(low)
+    strata = np.stack([rng.permutation(k) for _ in range(d)], axis=1)
+    unit = (strata + rng.uniform(0.0, 1.0, size=(k, d))) / k
+    means = low + unit * (high - low)
+    std = np.maximum((high - low) / (2.0 * k ** (1.0 / d)), min_std)
+    covariances = np.tile(np.diag(std**2), (k, 1, 1))
+    return GaussianMixture(weights=np.full(k, 1.0 / k), means=means, covariances=covariances)

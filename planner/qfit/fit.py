@@ -14,7 +14,7 @@ from models.errors import InvalidInputError, SolverError
 from models.mixtures import GaussianMixture
 
 from .checks import check_box, check_init, check_p, validate_batch, validate_target
-from .draws import moment_matched_draws
+from .draws import box_spread_mixture, moment_matched_draws
 from .layout import LOGIT_RANGE, Layout
 from .mixture_kl import MixtureKL
 from ..nlp_callbacks import HessianCallback, ObjectiveCallback, Parameters
@@ -280,22 +280,9 @@ class ReverseKLFit:
     def init_from_bounds(
         self, low: np.ndarray, high: np.ndarray, rng: np.random.Generator
     ) -> GaussianMixture:
-        """Spread K equal-weight components over the box ``[low, high]``.
-
-        Means: a Latin hypercube (one mean per stratum of every axis, at a
-        random position inside it). Covariances: diagonal with std
-        ``(high - low) / (2 K^(1/D))`` per axis (clipped below by ``min_std``).
-        """
+        """K equal-weight components spread over the box ``[low, high]`` (:func:`~planner.qfit.draws.box_spread_mixture`)."""
         low, high = check_box((low, high), "init box", self.dim)
-        k, d = self.n_components, self.dim
-        strata = np.stack([rng.permutation(k) for _ in range(d)], axis=1)
-        unit = (strata + rng.uniform(0.0, 1.0, size=(k, d))) / k
-        means = low + unit * (high - low)
-        std = np.maximum((high - low) / (2.0 * k ** (1.0 / d)), self.min_std)
-        covariances = np.tile(np.diag(std**2), (k, 1, 1))
-        return GaussianMixture(
-            weights=np.full(k, 1.0 / k), means=means, covariances=covariances
-        )
+        return box_spread_mixture(low, high, self.n_components, self.min_std, rng)
 
     # ------------------------------------------------------------------ solve
     def _clip(self, w: np.ndarray) -> np.ndarray:

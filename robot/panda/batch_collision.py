@@ -14,7 +14,7 @@ at once
    the world's own shapes, until one intersects.
 
 Steps 2 and 3 together answer exactly what the signed distances answer
-(``tests/panda/test_panda_planning_model.py`` checks it against
+(``tests/robot/panda/test_panda_planning_model.py`` checks it against
 :meth:`CollisionWorld.distances`); the broad phase only decides where FCL is asked.
 """
 

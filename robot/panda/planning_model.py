@@ -29,12 +29,12 @@ so the model knows the robot only through data it was given. On the simulated Pa
 servos reach about two thirds of each commanded step, so a learned policy's rollout takes
 longer than the kinematic ``α = 1`` predicts, which is the difference between reaching the
 target and a timeout for slow policies (the verdicts' agreement with MuJoCo:
-``tests/panda/test_panda_planning_model.py``).
+``tests/robot/panda/test_panda_planning_model.py``).
 
 What it leaves out: the servos' lag beyond ``α`` (a first-order response) and MuJoCo's contacts during a period
 (it checks the state at the period's end), and MuJoCo's geometry (a convex
 hull per mesh, where FCL has one per link: the model is the more cautious).
-``tests/panda/test_panda_planning_model.py`` pins the agreement with MuJoCo's verdicts.
+``tests/robot/panda/test_panda_planning_model.py`` pins the agreement with MuJoCo's verdicts.
 """
 
 from __future__ import annotations

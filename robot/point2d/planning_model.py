@@ -15,7 +15,7 @@ and a contact is a substep position (or the period's end) whose exact
 clearance to an obstacle is below the point's radius. The stopping rules are
 those of :func:`robot.point2d.rollout.rollout` (goal reached at the start of a
 period; collision; left the region at the end of a period; non-finite command;
-timeout), so the verdicts agree with a MuJoCo rollout (``tests/test_planning_model.py``
+timeout), so the verdicts agree with a MuJoCo rollout (``tests/robot/point2d/test_planning_model.py``
 pins the agreement rate).
 """
 

@@ -39,7 +39,7 @@ import numpy as np
 from robot.errors import DemonstrationFileError
 from planner.defaults import TOLERANCE
 from robot.demonstration import Demonstration
-from robot.session.atomic import sha256_bytes
+from robot.session.demo_bytes import demonstration_hash
 
 __all__ = [
     "DEMO_SUFFIXES",
@@ -48,37 +48,12 @@ __all__ = [
     "DemonstrationReader",
     "read_demonstrations",
     "demonstration_files",
-    "demonstration_hash",
-    "npz_bytes",
-    "csv_bytes",
 ]
 
 #: File suffixes read from a folder of demonstrations.
 DEMO_SUFFIXES = (".npz", ".csv")
 #: Largest number of samples of one demonstration (a bound on memory and fit time).
 MAX_SAMPLES = 200_000
-
-
-def demonstration_hash(states: np.ndarray, actions: np.ndarray) -> str:
-    """SHA-256 of a demonstration's numbers (float64, C order; shapes included): equal data, equal hash."""
-    s = np.ascontiguousarray(states, dtype=np.float64)
-    a = np.ascontiguousarray(actions, dtype=np.float64)
-    return sha256_bytes(repr((s.shape, a.shape)).encode() + s.tobytes() + a.tobytes())
-
-
-def npz_bytes(states: np.ndarray, actions: np.ndarray) -> bytes:
-    """The NPZ file (``states``, ``actions``) of a demonstration, as bytes."""
-    buf = io.BytesIO()
-    np.savez(buf, states=np.asarray(states, dtype=float), actions=np.asarray(actions, dtype=float))
-    return buf.getvalue()
-
-
-def csv_bytes(states: np.ndarray, actions: np.ndarray) -> bytes:
-    """The CSV file (header ``x0.., u0..``) of a demonstration; ``repr`` floats, so reading it back is exact."""
-    states, actions = np.asarray(states, dtype=float), np.asarray(actions, dtype=float)
-    header = [f"x{i}" for i in range(states.shape[1])] + [f"u{i}" for i in range(actions.shape[1])]
-    lines = [",".join(header)] + [",".join(repr(float(v)) for v in row) for row in np.hstack([states, actions])]
-    return ("\n".join(lines) + "\n").encode("utf-8")
 
 
 @dataclass(frozen=True)

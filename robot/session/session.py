@@ -45,7 +45,8 @@ from models.errors import ActiveBGMMError
 from robot.errors import SessionError, TaskError
 from robot.demonstration import Demonstration
 from robot.session.atomic import remove_temporaries, sha256_bytes, write_bytes_atomic, write_json_atomic
-from robot.session.demo_files import DemonstrationReader, RecordedDemonstration, npz_bytes, read_demonstrations
+from robot.session.demo_bytes import npz_bytes
+from robot.session.demo_files import DemonstrationReader, RecordedDemonstration, read_demonstrations
 from robot.session.lock import DEFAULT_TIMEOUT, SessionLock, exclusive
 from robot.session.results import AddResult, NextQueries, SessionStatus
 from robot.session.settings import SessionSettings

@@ -9,7 +9,7 @@ import tomli_w
 from models.errors import InvalidInputError
 from robot.point2d.world import Point2DWorld
 from robot.session import Session, SessionSettings
-from robot.session.demo_files import npz_bytes
+from robot.session.demo_bytes import npz_bytes
 from robot.tasks import load_task
 from robot.units import LengthUnit
 

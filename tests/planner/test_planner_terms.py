@@ -5,16 +5,16 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
-from scipy.stats import multivariate_normal
 
 from models import BGMMPolicy, renyi2
-from models.errors import InvalidInputError, NotFittedError, SolverError
-from planner.constraints import BoxClearance, ExpressionConstraint, NumericConstraint
+from models.errors import InvalidInputError, NotFittedError
+from planner.constraints import BoxClearance, ExpressionConstraint
 from planner.multistart import MultiStartSolver
 from planner.target import Target
 from planner.terms import ExpressionTerm, InformationDensity, RegionPrior
 
 from _finite_differences import second_differences
+from _references import casadi_hessians, casadi_value_and_gradient
 
 
 @pytest.fixture(scope="module")
@@ -75,105 +75,12 @@ def test_information_density_needs_fitted_policy():
         InformationDensity(BGMMPolicy(3), part="nope", n_states=2, n_actions=2)
 
 
-def test_region_prior_is_gaussian_with_uniform_moments():
-    low, high = np.array([-1.0, 0.0]), np.array([3.0, 0.5])
-    term = RegionPrior(low, high, beta=2.0)
-    target = Target([term], dim=2)
-    X = np.random.default_rng(0).uniform(-3, 3, (30, 2))
-    # The uniform on [a, b] has mean (a+b)/2 and variance (b-a)²/12: check those by Monte Carlo too.
-    u = np.random.default_rng(1).uniform(low, high, (200_000, 2))
-    np.testing.assert_allclose(term.mean, u.mean(0), atol=5e-3)
-    np.testing.assert_allclose(term.var, u.var(0), rtol=1e-2)
-    ref = 2.0 * multivariate_normal(term.mean, np.diag(term.var)).logpdf(X)
-    np.testing.assert_allclose(target.evaluate(X), ref, atol=1e-10)
-
-
-def test_region_prior_rejects_bad_bounds():
-    with pytest.raises(InvalidInputError, match="high > low"):
-        RegionPrior([0, 0], [1, 0])
-    with pytest.raises(InvalidInputError, match="beta"):
-        RegionPrior([0, 0], [1, 1], beta=-1)
-
-
 def test_expression_term_and_breakdown():
     target = Target([ExpressionTerm(lambda x: -ca.sumsqr(x - 1), name="bowl"), RegionPrior([0, 0], [2, 2])], dim=2)
     X = np.array([[1.0, 1.0], [0.0, 2.0]])
     parts = target.evaluate_terms(X)
     np.testing.assert_allclose(parts["bowl"], [0.0, -2.0])
     np.testing.assert_allclose(parts["bowl"] + parts["region_prior"], target.evaluate(X))
-
-
-def _exact_box_sdf(X, c, h):
-    q = np.abs(X - c) - h
-    return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
-
-
-def _smooth_box_by_hand(X, c, h, tau):
-    """The docstring's formula of ``smooth_box_distance`` in numpy (scipy's logsumexp)."""
-    from scipy.special import logsumexp
-
-    def softplus(z):
-        return tau * np.logaddexp(0.0, z / tau)
-
-    q = np.sqrt((X - c) ** 2 + tau**2) - h
-    outside = np.sqrt(np.sum(softplus(q) ** 2, axis=1) + tau**2)
-    return outside - softplus(-tau * logsumexp(q / tau, axis=1))
-
-
-def test_smooth_box_distance_is_its_documented_formula():
-    """Within the bias band other smooth distances would do too; this pins the documented one."""
-    tau = 1e-3
-    c, h = np.array([0.2, -0.1]), np.array([0.3, 0.15])
-    con = BoxClearance([c], [h], tau=tau)
-    x = ca.MX.sym("x", 2)
-    f = ca.Function("d", [x], [con.rows(x).g])
-    rng = np.random.default_rng(3)
-    X = np.vstack([rng.uniform(-1, 1, (2000, 2)), c + h * rng.choice([-1, 1], (500, 2)) + 5 * tau * rng.normal(size=(500, 2))])
-    smooth = np.asarray(f.map(len(X))(X.T)).ravel()
-    # measured: 2.2e-16 at most (round-off); bound 1e-12
-    np.testing.assert_allclose(smooth, _smooth_box_by_hand(X, c, h, tau), rtol=0, atol=1e-12)
-
-
-def test_smooth_box_distance_and_the_nlp_bound_against_the_exact_distance():
-    """The smooth distance vs the exact one (written here) on a dense grid.
-
-    Measured with τ = 1e-3: the smooth distance never under-estimates the exact one
-    and over-estimates it by at most 2.314 τ, on the box's medial line where its
-    centre line crosses it (τ from ``|z|_τ``, τ from the outer root, 0.31 τ from the
-    smooth max; the grid, step 0.01, contains that point). The NLP's bound must cover
-    the over-estimate (feasible points keep the exact margin) without being
-    over-conservative: its offset above the margin (``BoxClearance.bias``: 5.09 τ,
-    2.2 x the measured over-estimate) must lie in [1, 3] x it. Read off the NLP rows.
-    """
-    tau, margin = 1e-3, 0.05
-    c, h = np.array([0.2, -0.1]), np.array([0.3, 0.15])
-    con = BoxClearance([c], [h], margin=margin, tau=tau)
-    x = ca.MX.sym("x", 2)
-    rows = con.rows(x)
-    f = ca.Function("d", [x], [rows.g])
-    xs = np.linspace(-1, 1, 201)
-    X = np.array(np.meshgrid(xs, xs)).reshape(2, -1).T
-    err = np.asarray(f.map(len(X))(X.T)).ravel() - _exact_box_sdf(X, c, h)
-    over = err.max()
-    assert 2.30 * tau <= over <= 2.33 * tau
-    assert err.min() >= -1e-12
-    offset = rows.lb[0] - margin
-    assert over <= offset <= 3 * over
-    assert np.isinf(rows.ub[0])
-
-
-def test_numeric_constraint_in_ipopt_matches_expression_constraint():
-    """A user numeric constraint with its Jacobian gives the same optimum as the CasADi expression."""
-    target = Target([ExpressionTerm(lambda x: -ca.sumsqr(x - ca.DM([0.1, 0.2])))], dim=2)
-    numeric = NumericConstraint(2, 1, 0.5, np.inf, fun=lambda x: [x @ x], jac=lambda x: [2 * x])
-    symbolic = ExpressionConstraint(lambda x: ca.sumsqr(x), 0.5, np.inf)
-    a = MultiStartSolver(target, [numeric], [-2, -2], [2, 2]).solve([[1.0, 1.0]])[0]
-    b = MultiStartSolver(target, [symbolic], [-2, -2], [2, 2]).solve([[1.0, 1.0]])[0]
-    assert a.converged and b.converged
-    np.testing.assert_allclose(a.x, b.x, atol=1e-5)
-    np.testing.assert_allclose(np.linalg.norm(a.x), np.sqrt(0.5), atol=1e-6)
-    # the analytic optimum: the projection of (0.1, 0.2) onto the circle of radius sqrt(0.5)
-    np.testing.assert_allclose(a.x, np.sqrt(0.5) * np.array([0.1, 0.2]) / np.hypot(0.1, 0.2), atol=1e-5)
 
 
 @pytest.mark.parametrize("threads", [1, 2])
@@ -198,42 +105,6 @@ def test_information_density_is_stable_far_from_the_data(policy_xu):
     np.testing.assert_allclose(vals, renyi2(policy_xu.condition(X).moment_matched("epistemic")), rtol=1e-12)
 
 
-def test_multistart_in_forked_processes_equals_sequential():
-    """n_jobs > 1 forks workers; with a numeric Callback constraint the runs are the same, in order."""
-    target = Target([ExpressionTerm(lambda x: -ca.sumsqr(x - ca.DM([0.1, 0.2])) + 0.3 * ca.sin(4 * x[0]))], dim=2)
-    numeric = NumericConstraint(2, 1, 0.5, np.inf, fun=lambda x: [x @ x], jac=lambda x: [2 * x])
-    solver = MultiStartSolver(target, [numeric], [-2, -2], [2, 2])
-    starts = np.random.default_rng(0).uniform(-2, 2, (5, 2))
-    seq = solver.solve(starts, n_jobs=1)
-    par = solver.solve(starts, n_jobs=2)
-    assert [r.status for r in seq] == [r.status for r in par]
-    for a, b in zip(seq, par):
-        np.testing.assert_array_equal(a.x, b.x)
-        np.testing.assert_array_equal(a.start, b.start)
-    with pytest.raises(InvalidInputError, match="n_jobs"):
-        solver.solve(starts, n_jobs=0)
-
-
-def test_repair_moves_a_start_out_of_violated_constraints_and_ipopt_converges():
-    """Starts inside an obstacle are projected out (Gauss-Newton on the violated rows) before IPOPT."""
-    target = Target([ExpressionTerm(lambda x: -ca.sumsqr(x - ca.DM([0.05, 0.0])))], dim=2)
-    box = BoxClearance([[0.0, 0.0]], [[0.3, 0.2]], margin=0.05)
-    solver = MultiStartSolver(target, [box], [-1, -1], [1, 1])
-    inside = np.array([0.1, 0.05])
-    x, steps = solver.repair(inside)
-    assert steps >= 1 and solver.constraint_margin(x) >= 0
-    assert _exact_box_sdf(x[None], np.zeros(2), np.array([0.3, 0.2]))[0] >= 0.05
-    run = solver.solve([inside])[0]
-    assert run.converged and run.repair_steps == steps
-    np.testing.assert_array_equal(run.seed, inside)
-    np.testing.assert_allclose(run.start, x)
-    # a feasible start is left alone
-    y, k = solver.repair([0.8, 0.8])
-    assert k == 0 and np.array_equal(y, [0.8, 0.8])
-    no_repair = MultiStartSolver(target, [box], [-1, -1], [1, 1], repair_steps=0).solve([inside])[0]
-    np.testing.assert_array_equal(no_repair.start, inside)
-
-
 def test_information_density_with_many_actions_equals_numpy_renyi2():
     """Du = 11 > 8: the log-determinant's products are taken in chunks of 8 factors."""
     rng = np.random.default_rng(2)
@@ -245,60 +116,6 @@ def test_information_density_with_many_actions_equals_numpy_renyi2():
     np.testing.assert_allclose(target.evaluate(Q), renyi2(policy.condition(Q).moment_matched("epistemic")), atol=1e-10)
     np.testing.assert_allclose(np.asarray(target.batch_function(40)(Q.T, target.parameters())).ravel(),
                                target.evaluate(Q), atol=1e-12)
-
-
-def test_a_worker_that_dies_gives_a_solver_error():
-    """A crash inside a forked IPOPT worker (here: the constraint kills its process) is named, not hung on."""
-    import os
-
-    def fun(x):
-        if os.getpid() != parent:
-            os._exit(3)
-        return [x @ x]
-
-    parent = os.getpid()
-    target = Target([ExpressionTerm(lambda x: -ca.sumsqr(x))], dim=2)
-    numeric = NumericConstraint(2, 1, 0.5, np.inf, fun=fun, jac=lambda x: [2 * x])
-    solver = MultiStartSolver(target, [numeric], [-2, -2], [2, 2], repair_steps=0)
-    with pytest.raises(SolverError, match="worker process died"):
-        solver.solve(np.array([[1.0, 1.0], [-1.0, 1.0]]), n_jobs=2)
-
-
-def test_bad_parallel_and_repair_options_are_named():
-    from planner.query import QueryPlanner
-
-    target_terms = [ExpressionTerm(lambda x: -ca.sumsqr(x))]
-    with pytest.raises(InvalidInputError, match="n_jobs"):
-        QueryPlanner(target_terms, [], [-1, -1], [1, 1], n_components=1, n_draws=3, n_jobs=0)
-    with pytest.raises(InvalidInputError, match="repair_steps"):
-        MultiStartSolver(Target(target_terms, dim=2), [], [-1, -1], [1, 1], repair_steps=-1)
-    with pytest.raises(InvalidInputError, match="repair_steps"):
-        MultiStartSolver(Target(target_terms, dim=2), [], [-1, -1], [1, 1], repair_steps=2.5)
-
-
-def test_region_prior_of_a_union_is_the_volume_weighted_gaussian_mixture():
-    """RegionPrior on several boxes against scipy's normal densities, mixed by volume by hand."""
-    low = np.array([[0.0, 0.0], [2.0, -1.0]])
-    high = np.array([[1.0, 2.0], [5.0, 0.0]])
-    prior = RegionPrior(low, high, beta=0.7)
-    rng = np.random.default_rng(0)
-    X = rng.uniform(-1, 6, (50, 2))
-    vol = np.prod(high - low, axis=1)
-    ref = np.log(sum(v / vol.sum() * multivariate_normal(0.5 * (lo + hi), np.diag((hi - lo) ** 2 / 12)).pdf(X)
-                     for v, lo, hi in zip(vol, low, high)))
-    assert np.allclose(prior.log_density(X), ref, atol=1e-12)
-    x = ca.SX.sym("x", 2)
-    f = ca.Function("f", [x], [prior.expression(x, ca.SX.sym("p", 0))])
-    assert np.allclose([float(f(xi)) for xi in X], 0.7 * ref, atol=1e-10)
-
-
-def test_region_prior_of_one_box_is_unchanged():
-    prior = RegionPrior([-1.0, -2.0], [1.0, 2.0], beta=2.0)
-    x = np.array([0.3, -1.1])
-    var = np.array([4.0, 16.0]) / 12.0
-    expected = 2.0 * (-0.5 * np.sum(x ** 2 / var) - 0.5 * np.sum(np.log(2 * np.pi * var)))
-    xs = ca.SX.sym("x", 2)
-    assert float(ca.Function("f", [xs], [prior.expression(xs, ca.SX.sym("p", 0))])(x)) == pytest.approx(expected, abs=1e-12)
 
 
 def test_mapped_term_is_the_term_at_the_features_with_chain_rule_gradients():
@@ -368,14 +185,6 @@ def test_bounds_of_another_dimension_than_the_policy_are_refused():
         Target([RegionPrior([-1, -1], [1, 1])], dim=3)
 
 
-def _casadi_value_and_gradient(term, X):
-    """The term's CasADi batch expression and CasADi's reverse-mode gradient (the path the closed form replaced)."""
-    Xs, ps = ca.MX.sym("X", *X.shape), ca.MX.sym("p", term.n_params)
-    row = term.batch_expression(Xs, ps)
-    value, grad = ca.Function("ref", [Xs, ps], [row, ca.gradient(ca.sum2(row), Xs)])(X, term.parameters())
-    return np.asarray(value).ravel(), np.asarray(grad)
-
-
 @pytest.mark.parametrize("part", ["epistemic", "aleatoric", "total"])
 def test_information_density_closed_form_gradient_equals_casadi_and_finite_differences(policy_xu, part):
     """``InformationDensity.value_and_gradient`` (numpy, reverse mode by hand) against CasADi's AD of
@@ -384,7 +193,7 @@ def test_information_density_closed_form_gradient_equals_casadi_and_finite_diffe
     term = InformationDensity(policy_xu, part=part)
     X = np.random.default_rng(11).uniform(-2, 2, (2, 40))
     value, grad = term.value_and_gradient(X, term.parameters())
-    ref_value, ref_grad = _casadi_value_and_gradient(term, X)
+    ref_value, ref_grad = casadi_value_and_gradient(term, X)
     np.testing.assert_allclose(value, ref_value, rtol=0, atol=1e-10)
     np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-10 * max(1.0, np.abs(ref_grad).max()))
     np.testing.assert_allclose(value, renyi2(policy_xu.condition(X.T).moment_matched(part)), atol=1e-10)
@@ -410,17 +219,9 @@ def test_information_density_closed_form_with_many_actions_and_padding(many_acti
     term, rng = many_actions
     Xq = rng.uniform(-1.5, 1.5, (3, 25))
     value, grad = term.value_and_gradient(Xq, term.parameters())
-    ref_value, ref_grad = _casadi_value_and_gradient(term, Xq)
+    ref_value, ref_grad = casadi_value_and_gradient(term, Xq)
     np.testing.assert_allclose(value, ref_value, rtol=0, atol=1e-10)
     np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-10 * max(1.0, np.abs(ref_grad).max()))
-
-
-def _casadi_hessians(term, X):
-    """CasADi's Hessian of the term's batch expression at each column (the reference for the closed forms)."""
-    d = X.shape[0]
-    xs, ps = ca.SX.sym("x", d), ca.SX.sym("p", term.n_params)
-    hess = ca.Function("ref_h", [xs, ps], [ca.hessian(term.batch_expression(xs, ps), xs)[0]])
-    return np.stack([np.asarray(hess(X[:, i], term.parameters())) for i in range(X.shape[1])], axis=-1)
 
 
 @pytest.mark.parametrize("part", ["epistemic", "aleatoric", "total"])
@@ -432,8 +233,8 @@ def test_information_density_complex_step_hessian_equals_casadi(policy_xu, part)
     assert policy_xu.conditioner_.m_in.shape[0] < term.n_max  # some components are padding
     X = np.random.default_rng(12).uniform(-2, 2, (2, 30))
     value, grad, hess = term.value_gradient_hessian(X, term.parameters())
-    ref_value, ref_grad = _casadi_value_and_gradient(term, X)
-    ref_hess = _casadi_hessians(term, X)
+    ref_value, ref_grad = casadi_value_and_gradient(term, X)
+    ref_hess = casadi_hessians(term, X)
     np.testing.assert_allclose(value, ref_value, rtol=0, atol=1e-10)
     np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-10 * max(1.0, np.abs(ref_grad).max()))
     np.testing.assert_allclose(hess, ref_hess, rtol=0, atol=1e-10 * max(1.0, np.abs(ref_hess).max()))
@@ -449,7 +250,7 @@ def test_information_density_hessian_with_many_actions_and_padding(many_actions)
     term, rng = many_actions
     Xq = rng.uniform(-1.5, 1.5, (3, 12))
     _, _, hess = term.value_gradient_hessian(Xq, term.parameters())
-    ref = _casadi_hessians(term, Xq)
+    ref = casadi_hessians(term, Xq)
     np.testing.assert_allclose(hess, ref, rtol=0, atol=1e-10 * max(1.0, np.abs(ref).max()))
 
 
@@ -492,30 +293,6 @@ def test_target_value_and_gradient_equals_casadi_for_every_term_kind(policy_xu):
     value, grad = target.value_and_gradient(X.T, target.parameters())
     np.testing.assert_allclose(value, target.evaluate(X), rtol=0, atol=1e-10)
     np.testing.assert_allclose(grad, target.gradient(X).T, rtol=0, atol=1e-10 * max(1.0, np.abs(grad).max()))
-
-
-@pytest.mark.parametrize("boxes", [1, 2])
-def test_region_prior_closed_forms_equal_casadi(boxes):
-    """RegionPrior's numpy value, gradient and Hessian (one box, and a union of two) against CasADi's AD."""
-    low = np.array([[-1.0, -0.5, 0.0], [0.5, -2.0, -1.0]])[:boxes]
-    high = np.array([[1.0, 0.5, 2.0], [2.0, 1.0, 0.0]])[:boxes]
-    term = RegionPrior(low if boxes > 1 else low[0], high if boxes > 1 else high[0], beta=0.7)
-    X = np.random.default_rng(6).uniform(-3, 3, (3, 25))
-    value, grad, hess = term.value_gradient_hessian(X, np.zeros(0))
-    ref_value, ref_grad = _casadi_value_and_gradient(term, X)
-    np.testing.assert_allclose(value, ref_value, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(hess, _casadi_hessians(term, X), rtol=0, atol=1e-10)
-    np.testing.assert_allclose(term.value_and_gradient(X, np.zeros(0))[1], grad, rtol=0, atol=0)
-    # Central differences of the values and of the gradients (bound 1e-6 relative).
-    h = 1e-5
-    steps = [h * e[:, None] for e in np.eye(3)]
-    fd_grad = np.stack([(term.value_and_gradient(X + s, None)[0] - term.value_and_gradient(X - s, None)[0]) / (2 * h)
-                        for s in steps])
-    fd_hess = np.stack([(term.value_and_gradient(X + s, None)[1] - term.value_and_gradient(X - s, None)[1]) / (2 * h)
-                        for s in steps], axis=1)
-    np.testing.assert_allclose(grad, fd_grad, rtol=0, atol=1e-6 * max(1.0, np.abs(fd_grad).max()))
-    np.testing.assert_allclose(hess, fd_hess, rtol=0, atol=1e-6 * max(1.0, np.abs(fd_hess).max()))
 
 
 def test_query_numpy_hessian_equals_casadis(policy_xu, monkeypatch):

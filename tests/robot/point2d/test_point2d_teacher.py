@@ -1,9 +1,8 @@
-"""The 2D MuJoCo scene, the simulated teacher and policy rollouts."""
+"""The 2D MuJoCo scene and the simulated teacher (the policy rollouts: test_point2d_rollout.py)."""
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -14,70 +13,12 @@ from scipy.sparse.csgraph import dijkstra
 from models.errors import InfeasibleError, InvalidInputError
 
 from robot.errors import DemonstrationError
-from robot.point2d import (
-    POINT_RADIUS,
-    PointTeacher,
-    VisibilityPlanner,
-    held_out_starts,
-    build_scene,
-    rollout,
-    scene_for,
-    success_rate,
-)
+from robot.point2d import POINT_RADIUS, PointTeacher, VisibilityPlanner, held_out_starts, build_scene, scene_for
 from robot.point2d.task import Point2DTask
 from robot.point2d.task_file import parse_task
 from robot.tasks import load_task
 
 BUILTIN_2D = ["reach2d", "reach2d_corridor"]
-
-FREE_TOML = """
-name = "free"
-kind = "point2d"
-dt = 0.05
-[region]
-low  = [-1.0, -1.0]
-high = [ 1.0,  1.0]
-[goal]
-position  = [0.5, 0.0]
-tolerance = 0.05
-[demonstrations]
-starts = [[-0.9, 0.0]]
-[rollout]
-max_time = 6.0
-"""
-
-
-@pytest.fixture(scope="module")
-def free_task(tmp_path_factory) -> Point2DTask:
-    p: Path = tmp_path_factory.mktemp("tasks") / "free.toml"
-    p.write_text(FREE_TOML, encoding="utf-8")
-    return load_task(p)
-
-
-class Proportional:
-    """``u = k (target - x)``, saturated at ``vmax``; ``sample`` adds Gaussian noise."""
-
-    def __init__(self, target, k: float = 2.0, vmax: float = 0.5, noise: float = 0.05):
-        self.target, self.k, self.vmax, self.noise = np.asarray(target, float), k, vmax, noise
-
-    def predict(self, X):
-        u = self.k * (self.target - X)
-        n = np.linalg.norm(u, axis=1, keepdims=True)
-        return u * np.minimum(1.0, self.vmax / np.maximum(n, 1e-12))
-
-    def sample(self, X, rng):
-        return self.predict(X) + self.noise * rng.standard_normal(X.shape)
-
-
-class Constant:
-    def __init__(self, u):
-        self.u = np.asarray(u, float)
-
-    def predict(self, X):
-        return np.tile(self.u, (len(X), 1))
-
-    def sample(self, X, rng):
-        return self.predict(X)
 
 
 def replay_contacts(task: Point2DTask, start, actions) -> tuple[np.ndarray, bool]:
@@ -355,66 +296,3 @@ def test_demonstration_serialises():
 # ----------------------------------------------------------------------------- rollouts
 
 
-def test_rollout_of_proportional_controller_succeeds(free_task):
-    policy = Proportional(free_task.goal)
-    r = rollout(free_task, policy, np.array([-0.9, 0.6]))
-    assert r.success and r.reached and not r.collided and r.reason == ""
-    np.testing.assert_allclose(r.states[0], [-0.9, 0.6])
-    assert len(r.actions) == len(r.states) - 1
-    assert free_task.reached(r.states[-1]) and not free_task.reached(r.states[-2])
-    rs = rollout(free_task, policy, np.array([-0.9, 0.6]), mode="sample",
-                 rng=np.random.default_rng(0))
-    assert rs.success and not np.allclose(rs.actions[:5], r.actions[:5])
-    starts = held_out_starts(free_task)
-    assert success_rate(free_task, policy, starts) == 1.0
-
-
-def test_rollout_into_obstacle_reports_collision():
-    task = load_task("reach2d")
-    o = task.obstacles[0]
-    start = np.array([-0.9, o.center[1]])
-    r = rollout(task, Constant([0.5, 0.0]), start)
-    assert not r.success and r.collided and r.reason == "collision"
-    assert not r.reached
-    assert task.clearance(r.states[-1]) < POINT_RADIUS + 0.5 * task.dt  # at the wall
-    assert np.all(task.clearance(r.states[:-2]) > POINT_RADIUS)
-    # P-control straight to the goal goes through the walls from the task's starts
-    assert not rollout(task, Proportional(task.goal), task.starts[0]).success
-
-
-def test_rollout_failure_reasons(free_task):
-    start = np.array([-0.5, 0.0])
-    r = rollout(free_task, Constant([0.0, 0.0]), start, max_time=1.0)
-    assert r.reason == "timeout" and len(r.actions) == 20 and not r.success
-    r = rollout(free_task, Constant([-1.0, 0.0]), start)
-    assert r.reason == "left region" and r.states[-1][0] < -1.0
-    r = rollout(free_task, Constant([np.nan, 0.0]), start)
-    assert r.reason == "invalid action" and len(r.actions) == 0
-    # commands are clipped to the actuator range
-    r = rollout(free_task, Constant([50.0, 0.0]), start)
-    assert np.all(np.abs(r.actions) <= free_task.rollout.max_speed)
-
-
-def test_rollout_input_errors(free_task):
-    task = load_task("reach2d")
-    with pytest.raises(InvalidInputError, match="mode"):
-        rollout(free_task, Constant([0, 0]), np.zeros(2), mode="greedy")
-    with pytest.raises(InfeasibleError, match="in collision"):
-        rollout(task, Constant([0, 0]), np.array(task.obstacles[0].center))
-    with pytest.raises(InfeasibleError, match="outside the region"):
-        rollout(task, Constant([0, 0]), np.array([1.5, 0.0]))
-    with pytest.raises(InvalidInputError, match=r"must return \(1, 2\)"):
-        rollout(free_task, Constant([0.0, 0.0, 0.0]), np.zeros(2))
-    with pytest.raises(InvalidInputError, match=r"starts must be"):
-        success_rate(free_task, Constant([0, 0]), np.zeros((0, 2)))
-
-
-def test_a_still_policy_times_out_where_it_starts():
-    """A zero command from every held-out start: each rollout runs its whole horizon without moving."""
-    task = load_task("reach2d")
-    starts = held_out_starts(task)
-    policy = Constant([0.0, 0.0])
-    for s in starts:
-        r = rollout(task, policy, s, max_time=100 * task.dt)
-        assert r.reason == "timeout" and not r.success and len(r.actions) == 100
-        np.testing.assert_allclose(r.states, np.tile(s, (len(r.states), 1)), atol=1e-12)

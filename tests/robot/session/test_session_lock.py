@@ -30,12 +30,12 @@ from robot.errors import SessionBusyError, SessionError
 from robot.point2d.world import Point2DWorld
 from robot.session import Session, SessionSettings
 from robot.session import atomic
-from robot.session.demo_files import npz_bytes
+from robot.session.demo_bytes import npz_bytes
 from robot.session.lock import LOCK_FILE, SessionLock, StaleLockWarning
 from robot.session.session import MANIFEST
 from robot.tasks import load_task
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 ENV = os.environ | {"PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
 FAST = dict(n_components=8, q_components=3)
 N_WRITERS = 4

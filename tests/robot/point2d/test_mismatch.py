@@ -15,7 +15,7 @@ from robot.tasks import load_task
 from robot.point2d.task import SimulatorConfig
 from robot.point2d.task_file import parse_task
 
-from tests.test_planning_model import _policy
+from tests.robot.point2d.test_planning_model import _policy
 
 MISMATCH = SimulatorConfig(servo_rate=20.0, actuator_gain=0.7)
 

@@ -17,7 +17,8 @@ from planner.loop import ActiveLearner
 from robot.point2d import figures
 from robot.point2d.world import Point2DWorld
 from robot.session import Session, SessionSettings
-from robot.session.demo_files import DemonstrationReader, csv_bytes, npz_bytes, read_demonstrations
+from robot.session.demo_bytes import csv_bytes, npz_bytes
+from robot.session.demo_files import DemonstrationReader, read_demonstrations
 from robot.tasks import load_task
 from robot.tasks.loader import task_from_dict
 
@@ -187,7 +188,7 @@ def _kill_rounds(folder, files, n_kills, rng, include_next):
     import subprocess
     import sys
 
-    env = os.environ | {"PYTHONPATH": str(Path(__file__).resolve().parents[1]), "OPENBLAS_NUM_THREADS": "1"}
+    env = os.environ | {"PYTHONPATH": str(Path(__file__).resolve().parents[3]), "OPENBLAS_NUM_THREADS": "1"}
     zygote = subprocess.Popen([sys.executable, "-c", ZYGOTE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                               text=True, env=env)
     durations = {}

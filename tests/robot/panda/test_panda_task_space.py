@@ -18,7 +18,7 @@ from robot.panda.starts import RegionStartSampler
 from robot.panda.task_space import CupFeatures, TaskSpacePolicy, to_task_space
 from robot.tasks.loader import task_from_dict
 
-TASKS = Path(__file__).resolve().parents[2] / "robot" / "tasks"
+TASKS = Path(__file__).resolve().parents[3] / "robot" / "tasks"
 
 
 def _pin_features(panda, task, q):

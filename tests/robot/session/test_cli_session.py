@@ -24,7 +24,7 @@ from robot.errors import TaskError
 from planner.strategies import DEFAULT_STRATEGY
 from robot.tasks import load_task
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 ENV = os.environ | {"PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
 #: fuzzing outcomes by kind (printed at the end of the module: ``pytest -s``)
 OUTCOMES: collections.Counter = collections.Counter()
@@ -119,7 +119,7 @@ def test_teaching_workflow_on_the_command_line(tmp_path):
     """create -> next -> add -> status -> export, each printing what the README shows; bad input is clean."""
     from planner.loop import ActiveLearner
     from robot.point2d.world import Point2DWorld
-    from robot.session.demo_files import csv_bytes, npz_bytes
+    from robot.session.demo_bytes import csv_bytes, npz_bytes
 
     learner = ActiveLearner(Point2DWorld(load_task("reach2d")), seed=0, n_components=8, q_components=3)
     demos = tmp_path / "demos"

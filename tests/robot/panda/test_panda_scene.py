@@ -115,7 +115,9 @@ def test_render_writes_a_png(model, task, tmp_path):
 
 def test_a_recorded_panda_demonstration_in_collision_is_refused_naming_the_row(task, tmp_path):
     """Recorded joint-space files are checked against the FCL world like the 2D ones against the rectangles."""
-    from robot.session.demo_files import DemonstrationFileError, DemonstrationReader, npz_bytes
+    from robot.errors import DemonstrationFileError
+    from robot.session.demo_bytes import npz_bytes
+    from robot.session.demo_files import DemonstrationReader
 
     q0 = np.asarray(task.starts[0], dtype=float)
     deep = np.array([0.0, 1.7, 0.0, -0.3, 0.0, 1.0, 0.7])  # the hand 12 cm into the table

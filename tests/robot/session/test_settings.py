@@ -22,7 +22,7 @@ from planner import defaults
 from robot.session.cli import CREATE_SETTINGS, session_parser
 from robot.session.settings import SessionSettings, add_settings_arguments, flag_name, settings_from_args
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 FIELDS = {f.name: f for f in fields(SessionSettings)}
 
 

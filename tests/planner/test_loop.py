@@ -1,0 +1,113 @@
+"""The active-learning loop: its settings' checks, batches, the stopping rule, the auto stabiliser and the monitor trace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models.errors import InvalidInputError
+from planner.loop import ActiveLearner
+from robot.point2d.world import Point2DWorld
+from robot.tasks import load_task
+
+
+def test_bad_loop_settings_are_named():
+    task = load_task("reach2d")
+    with pytest.raises(InvalidInputError, match="batch"):
+        ActiveLearner(Point2DWorld(task), strategy="random", batch=0)
+    with pytest.raises(InvalidInputError, match="stabilizer"):
+        ActiveLearner(Point2DWorld(task), strategy="random", stabilizer="tight")
+
+
+def test_a_strategy_that_needs_a_model_is_refused_without_one():
+    task = load_task("reach2d")
+
+    class NoModel(Point2DWorld):
+        planning_model = None
+
+    with pytest.raises(InvalidInputError, match="needs the task's planning model"):
+        ActiveLearner(NoModel(task), strategy="coverage")
+    from planner.loop import default_strategy
+
+    assert default_strategy(NoModel(task)) == "random" and default_strategy(Point2DWorld(task)) == "visits"
+
+
+def test_batch_demonstrates_k_distinct_queries_per_round():
+    task = load_task("reach2d")
+    learner = ActiveLearner(Point2DWorld(task), strategy="coverage", batch=3, monitor_q=False,
+                            strategy_options={"n_candidates": 80}, evaluate=lambda p: 0.0, monitor_starts=20)
+    hist = learner.run(1)
+    assert hist[0].n_demos == 2 and hist[1].n_demos == 5 and len(hist[0].queries) == 3
+    assert len({tuple(q) for q in hist[0].queries}) == 3
+
+
+def test_until_stops_at_the_first_round_whose_rule_holds():
+    task = load_task("reach2d")
+    learner = ActiveLearner(Point2DWorld(task), strategy="random", monitor_q=False, stop_at=0.01,
+                            evaluate=lambda p: 0.0, monitor_starts=20)
+    hist = learner.run(5, until=True)
+    assert len(hist) == 1 and hist[0].would_stop and len(learner.demonstrations) == 2
+
+
+@pytest.mark.parametrize("layout", ["reach2d", "reach2d_maze"])
+def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
+    """``auto``: of the candidates within one monitor start of the best predicted success, the one that
+    reproduces the demonstrations best; each computed here from the candidates' definitions."""
+    from models import ProductOfExperts
+    from models.poe import CalibratedTracker
+    from planner.fidelity import path_distance
+    from planner.kinds import LOOSE_SLOPE_FACTOR
+
+    task = load_task(layout)
+    learner = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, monitor_q=False)
+    states, actions = learner._data()
+    base = learner.world.stabilizer()
+    trackers = {"calibrated": CalibratedTracker(base).fit(states, actions),
+                "goal-anchored": CalibratedTracker(base, anchor="floor").fit(states, actions),
+                "goal-anchored-loose": CalibratedTracker(base, anchor="floor",
+                                                         slope_factor=LOOSE_SLOPE_FACTOR).fit(states, actions),
+                "fixed": base}
+    rates, errors = {}, {}
+    for name, tracker in trackers.items():
+        poe = ProductOfExperts(learner.policy, tracker)
+        rates[name] = float(np.mean(learner.model.simulate(poe, learner.monitor).success))
+        paths = learner.model.simulate(poe, np.array([d.start for d in learner.demonstrations]), record=True).paths
+        errors[name] = np.mean([path_distance(p, d.states) for p, d in zip(paths, learner.demonstrations)])
+    kept = [n for n in trackers if rates[n] >= max(rates.values()) - 1.0 / len(learner.monitor) - 1e-12]
+    best = min(kept, key=lambda n: (errors[n], kept.index(n)))
+    assert learner.stabilizer_used == best
+    assert learner.predicted_success() == pytest.approx(rates[best], abs=0.0)  # the monitor is the chosen one
+    assert learner.reproduction_error() == pytest.approx(errors[best], rel=1e-12)
+    rec = learner.round(0, demonstrate=False)
+    assert rec.stabilizer == best and rec.predicted_success == rates[best]
+    for fixed_choice in ("calibrated", "goal-anchored-loose", "fixed"):
+        other = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, monitor_q=False, stabilizer=fixed_choice)
+        assert other.stabilizer_used == fixed_choice
+        assert other.predicted_success() == pytest.approx(rates[fixed_choice], abs=0.0)
+
+
+def test_the_loose_tracker_is_the_goal_anchored_one_with_its_slope_scaled():
+    from models.poe import CalibratedTracker, LinearTracker
+
+    rng = np.random.default_rng(0)
+    x, u = rng.normal(size=(40, 2)), rng.normal(size=(40, 2))
+    base = LinearTracker(np.zeros(2), 0.1)
+    tight = CalibratedTracker(base, anchor="floor").fit(x, u)
+    loose = CalibratedTracker(base, anchor="floor", slope_factor=4.0).fit(x, u)
+    assert loose.slope_ == pytest.approx(4.0 * tight.slope_) and loose.offset_ == tight.offset_
+    assert np.allclose(loose.covariance_at(np.zeros(2)), tight.covariance_at(np.zeros(2)))  # as tight at the goal
+    for bad in (0.5, float("nan"), True):
+        with pytest.raises(InvalidInputError, match="slope_factor"):
+            CalibratedTracker(base, slope_factor=bad)
+
+
+def test_the_monitor_trace_is_kept_across_a_restore():
+    task = load_task("reach2d")
+    learner = ActiveLearner(Point2DWorld(task), strategy="staged", seed=0, monitor_q=False, monitor_starts=40,
+                            strategy_options={"n_candidates": 40})
+    rec = learner.round(0, demonstrate=True)
+    assert learner.monitor_trace == [rec.predicted_success]
+    assert learner.context(None).monitor == (rec.predicted_success,)
+    other = ActiveLearner(Point2DWorld(task), strategy="staged", seed=0, monitor_q=False, monitor_starts=40)
+    other.restore(learner.state())
+    assert other.monitor_trace == learner.monitor_trace
