@@ -78,7 +78,7 @@ def test_a_failed_run_is_reported_and_the_others_go_on(tmp_path, monkeypatch, ca
         pytest.importorskip("ray")
         # the Ray workers import this module to find _fake_rounds
         monkeypatch.setattr(sb.RayBackend, "runtime_env", lambda self: {"env_vars": {"PYTHONPATH": os.pathsep.join(
-            [str(ROOT), str(ROOT / "bench"), str(ROOT / "tests")])}})
+            [str(ROOT), str(ROOT / "bench"), str(ROOT / "tests" / "bench")])}})
         flags = ["--backend", "ray", "--jobs", "2"]
     else:
         flags = ["--backend", "local", "--jobs", backend[-1]]
