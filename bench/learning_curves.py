@@ -29,7 +29,7 @@ the task's held-out starts (``[held_out]`` in the task file; ``--held-out`` and
 ``--evaluator`` then do not apply), and the oracle is not available.
 
 Held-out success on the 2D layouts is judged by the planning model (``--evaluator model``, the
-point dynamics and rectangles in closed form; ``tests/test_planning_model.py``
+point dynamics and rectangles in closed form; ``tests/robot/point2d/test_planning_model.py``
 pins its agreement with MuJoCo) or by MuJoCo rollouts (``--evaluator mujoco``,
 ~15x slower). Strategies never see the held-out starts or the evaluator.
 
@@ -141,8 +141,8 @@ def parse_mismatch(parser, spec: str | None) -> dict | None:
             sep = ""
         if not sep:
             parser.error(f"--mismatch: {item!r} is not KEY=NUMBER")
-    from models.errors import TaskError
-    from robot.tasks.point2d import _Parser
+    from robot.errors import TaskError
+    from robot.point2d.task_file import Point2DParser as _Parser
 
     try:
         _Parser("--mismatch").simulator(out, 1.0)
@@ -213,7 +213,7 @@ def iter_rounds(job: dict) -> Iterator[dict]:
     if job.get("mismatch"):  # the simulated world differs from the task's nominal dynamics
         import dataclasses
 
-        from robot.tasks.point2d import SimulatorConfig
+        from robot.point2d.task import SimulatorConfig
 
         task = dataclasses.replace(task, simulator=SimulatorConfig(**job["mismatch"]))
     world = make_world(task, seed=job["seed"])

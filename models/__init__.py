@@ -5,18 +5,14 @@ from .conditioning import EPISTEMIC_JITTER, ConditionalTMixture, TMixtureConditi
 from .entropy import renyi2, renyi2_pairwise
 from .errors import (
     ActiveBGMMError,
-    DemonstrationError,
-    DemonstrationFileError,
     InfeasibleError,
     InvalidInputError,
     MissingDependencyError,
     NotFittedError,
-    SessionBusyError,
-    SessionError,
     SolverError,
-    TaskError,
 )
-from .mixtures import GaussianMixture, PairwiseEigen, ScaledCovariances, StudentTMixture
+from .covariances import PairwiseEigen, ScaledCovariances
+from .mixtures import GaussianMixture, StudentTMixture
 from .poe import CalibratedTracker, LinearTracker, ProductOfExperts
 
 __all__ = [
@@ -37,12 +33,7 @@ __all__ = [
     "ActiveBGMMError",
     "InvalidInputError",
     "NotFittedError",
-    "TaskError",
     "InfeasibleError",
     "SolverError",
-    "DemonstrationError",
-    "DemonstrationFileError",
-    "SessionError",
-    "SessionBusyError",
     "MissingDependencyError",
 ]

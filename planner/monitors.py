@@ -39,9 +39,8 @@ class Monitors:
         """The :class:`~planner.fidelity.Reproduction` of ``policy`` (the executed one, or a candidate of
         ``auto``) from the demonstrations' starts."""
         if self._references is None:  # the demonstrations' starts and policy-space states, once per fit
-            convert = getattr(self.world, "to_policy_space", None)
             self._references = (np.array([d.start for d in self.demonstrations]),
-                                [(convert(d) if callable(convert) else d).states for d in self.demonstrations])
+                                [self.world.to_policy_space(d).states for d in self.demonstrations])
         starts, refs = self._references
         return reproduce(self.model, policy, starts, refs)
 

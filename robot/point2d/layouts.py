@@ -1,6 +1,6 @@
 r"""Random 2D layouts drawn from a seed by stated rules, and checked to be worth learning on.
 
-A layout is a :class:`~robot.tasks.point2d.Point2DTask` on a given region. Every rule is
+A layout is a :class:`~robot.point2d.task.Point2DTask` on a given region. Every rule is
 stated in units of that region: :math:`E_i` is the region's side along axis ``i`` and
 :math:`\ell` its length unit (half its largest side, :attr:`Point2DTask.length_unit`;
 docs/math.md, "Units"), so a layout drawn on ``[0, 2]²`` is the one drawn on
@@ -62,7 +62,7 @@ from pathlib import Path
 import numpy as np
 
 from models.errors import ActiveBGMMError, InvalidInputError
-from robot.tasks.point2d import Point2DTask
+from robot.point2d.task import Point2DTask
 
 __all__ = ["REASONS", "LayoutRules", "GeneratedLayout", "draw_layout", "generate_layout", "layout_name",
            "task_toml", "write_layout", "parse_seeds"]
@@ -173,7 +173,7 @@ def _table(rng: np.random.Generator, seed: int, rules: LayoutRules, low: np.ndar
 
 
 def _check_geometry(data: dict) -> None:
-    from robot.tasks.point2d import box_signed_distance
+    from robot.tasks.geometry import box_signed_distance
 
     obs = data["obstacles"]
     centers = np.array([o["center"] for o in obs]).reshape(-1, 2)
@@ -235,7 +235,8 @@ def draw_layout(seed: int, *, region: tuple = ((-1.0, -1.0), (1.0, 1.0)),
         InvalidInputError: a bad seed or region.
         InfeasibleError: no draw of ``rules.max_draws`` passes (the counts in the message).
     """
-    from models.errors import InfeasibleError, TaskError
+    from models.errors import InfeasibleError
+    from robot.errors import TaskError
     from robot.tasks.loader import task_from_dict
 
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:

@@ -15,7 +15,7 @@ and a contact is a substep position (or the period's end) whose exact
 clearance to an obstacle is below the point's radius. The stopping rules are
 those of :func:`robot.point2d.rollout.rollout` (goal reached at the start of a
 period; collision; left the region at the end of a period; non-finite command;
-timeout), so the verdicts agree with a MuJoCo rollout (``tests/test_planning_model.py``
+timeout), so the verdicts agree with a MuJoCo rollout (``tests/robot/point2d/test_planning_model.py``
 pins the agreement rate).
 """
 
@@ -26,9 +26,10 @@ import math
 import numpy as np
 
 from models.errors import InvalidInputError
+from planner.planning_model import PlanningModel
 from robot.demonstration import Outcomes, RolloutBatch
 from robot.point2d.scene import MAX_TIMESTEP, POINT_RADIUS, actuation_noise
-from robot.tasks.point2d import Point2DTask
+from robot.point2d.task import Point2DTask
 
 __all__ = ["VERDICTS", "Outcomes", "PointPlanningModel"]
 
@@ -36,7 +37,7 @@ __all__ = ["VERDICTS", "Outcomes", "PointPlanningModel"]
 VERDICTS = ("success", "collision", "left region", "timeout", "invalid action")
 
 
-class PointPlanningModel:
+class PointPlanningModel(PlanningModel):
     """Batched closed-form rollouts of a policy on a :class:`Point2DTask`.
 
     The dynamics are the task's nominal ones (``[dynamics]``: the servo rate ``k_v / m``; no gain, no
