@@ -2,10 +2,13 @@
 
 from .base import Term
 from .expression import ExpressionTerm
+from .failure_visits import FailureVisitDensity, arc_length_resample
 from .information_density import InformationDensity
 from .joint_limits import JointLimits, log_ndtr
 from .mapped import MappedTerm
+from .novelty import Novelty, grid_thin
 from .region_prior import RegionPrior
 from .upright import UprightPrior
 
-__all__ = ["Term", "ExpressionTerm", "InformationDensity", "JointLimits", "MappedTerm", "RegionPrior", "UprightPrior", "log_ndtr"]
+__all__ = ["Term", "ExpressionTerm", "FailureVisitDensity", "InformationDensity", "JointLimits", "MappedTerm", "Novelty",
+           "RegionPrior", "UprightPrior", "arc_length_resample", "grid_thin", "log_ndtr"]
