@@ -174,7 +174,7 @@ class ActiveLearner(Monitors):
         learner, and refitting, the monitor and strategies that do not read its result do not need it)."""
         if self._planner is None:
             _, sizes, planner_options = self._planner_args
-            problem = self.problem
+            problem = self.strategy.planning_problem(self.problem)
             opts = planner_kwargs(self.world.defaults)
             opts.update(sizes | {"seed": self.seed, "feasibility": problem.feasibility})
             opts.update(planner_options)
@@ -222,10 +222,12 @@ class ActiveLearner(Monitors):
     def marginal_entropy(self) -> float:
         return float(renyi2(self.policy.state_marginal_.moment_matched()))
 
-    def plan(self) -> QueryResult:
-        """Fit ``q`` (warm-started from the last round's) and run the multi-start; appended to :attr:`results`."""
+    def plan(self, starts: np.ndarray | None = None) -> QueryResult:
+        """Fit ``q`` (warm-started from the last round's) and run the multi-start (also from ``starts``);
+        appended to :attr:`results`."""
         init = self.results[-1].q if self.results else self.warm_q
-        res = self.planner.plan(n_queries=self.n_queries, init_q=init, round_index=self.rounds_before + len(self.results))
+        res = self.planner.plan(n_queries=self.n_queries, init_q=init, round_index=self.rounds_before + len(self.results),
+                                starts=starts)
         self.results.append(res)
         return res
 
@@ -258,9 +260,17 @@ class ActiveLearner(Monitors):
         return self
 
     def propose(self, k: int) -> tuple[QueryResult | None, StrategyResult]:
-        """Plan (when the strategy or the ``H2(q)`` monitor needs it) and ask the strategy for ``k`` ranked queries."""
-        res = self.plan() if (self.monitor_q or self.strategy.needs_result) else None
-        sres = self.strategy.query(self.context(res), k=k)
+        """Plan (when the strategy or the ``H2(q)`` monitor needs it) and ask the strategy for ``k`` ranked queries.
+
+        A strategy that ``needs_planner`` plans itself (:attr:`QueryContext.plan`); its round's result is the
+        plan it ran."""
+        if self.strategy.needs_planner:
+            planned = len(self.results)
+            sres = self.strategy.query(self.context(None, planner=True), k=k)
+            res = self.results[-1] if len(self.results) > planned else None
+        else:
+            res = self.plan() if (self.monitor_q or self.strategy.needs_result) else None
+            sres = self.strategy.query(self.context(res), k=k)
         self.strategy_results.append(sres)
         return res, sres
 
@@ -277,8 +287,9 @@ class ActiveLearner(Monitors):
             return np.asarray(many(rng, n, self.n_jobs), dtype=float)
         return np.array([self.world.random_start(rng) for _ in range(n)])
 
-    def context(self, result: QueryResult | None) -> QueryContext:
-        """What the strategy sees this round (no held-out starts, no simulator, no teacher)."""
+    def context(self, result: QueryResult | None, planner: bool = False) -> QueryContext:
+        """What the strategy sees this round (no held-out starts, no simulator, no teacher); with ``planner``
+        also :attr:`planner` and :meth:`plan`."""
         return QueryContext(
             policy=self.policy,
             rollout_policy=self.poe,
@@ -289,6 +300,8 @@ class ActiveLearner(Monitors):
             model=self.model,
             demonstrated=self._data()[0],
             monitor=tuple(self.monitor_trace),
+            planner=self.planner if planner else None,
+            plan=self.plan if planner else None,
         )
 
     def _demonstrate(self, options: np.ndarray, notes: list, keep: bool = True) -> list[np.ndarray]:

@@ -38,8 +38,9 @@ class Query:
     Attributes:
         x: the query state.
         log_target: ``log p̃(x)``; terms: each term's value at ``x``.
-        component: index of the ``q`` component whose mean seeded the run;
-            component_weight: its mixing weight.
+        component: index of the ``q`` component whose mean seeded the run (``-1``: a uniform extra
+            start; ``-2 - i``: the ``i``-th start given to :meth:`QueryPlanner.plan`);
+            component_weight: its mixing weight (0 for a start that is no component).
         status, iterations: IPOPT's return status and iteration count.
         margin: feasibility margin: the smallest slack of the NLP's rows, or the
             task's own exact check when one was given (``>= 0`` is feasible).
@@ -192,8 +193,12 @@ class QueryPlanner:
         """The ``q`` the first round starts from (spread over the region)."""
         return self._init_q
 
-    def plan(self, n_queries: int = 1, init_q: GaussianMixture | None = None, round_index: int = 0) -> QueryResult:
+    def plan(self, n_queries: int = 1, init_q: GaussianMixture | None = None, round_index: int = 0,
+             starts: np.ndarray | None = None) -> QueryResult:
         """Fit ``q`` (warm-started from ``init_q``), run IPOPT from its means, rank the optima.
+
+        ``starts (S, D)``: further IPOPT starts after q's means and the uniform extra ones (e.g. a
+        strategy's best scored candidates); their runs are seeded ``-2 - i``.
 
         Raises:
             SolverError: no start reached a feasible converged optimum.
@@ -211,15 +216,21 @@ class QueryPlanner:
         q = fit.q
 
         order = np.argsort(-q.weights, kind="stable")
-        starts = [q.means[k] for k in order]
+        x0s = [q.means[k] for k in order]
         seeds = [int(k) for k in order]
         if self.extra_starts:
             rng = np.random.default_rng([self.seed, round_index])
             extra = rng.uniform(self.low, self.high, size=(self.extra_starts, self.target.dim))
-            starts.extend(extra)
+            x0s.extend(extra)
             seeds.extend([-1] * self.extra_starts)
+        if starts is not None:
+            given = np.atleast_2d(np.asarray(starts, dtype=float))
+            if given.shape[1] != self.target.dim:
+                raise InvalidInputError(f"starts must have {self.target.dim} columns, got shape {given.shape}")
+            x0s.extend(given)
+            seeds.extend(-2 - i for i in range(len(given)))
         t0 = time.perf_counter()
-        runs = self.solver.solve(np.array(starts), p, n_jobs=self.n_jobs)
+        runs = self.solver.solve(np.array(x0s), p, n_jobs=self.n_jobs)
         timings["multistart"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()

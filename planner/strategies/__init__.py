@@ -9,7 +9,8 @@ command line, :func:`make_strategy` from code):
 - ``rollout_uncertainty``: failing starts ranked by the epistemic entropy along their predicted path;
 - ``frontier``: the predicted failure nearest to a predicted success;
 - ``staged``: ``frontier`` until the monitor stalls, then ``rollout_uncertainty``;
-- ``visits``: the predicted failure that most predicted failing paths pass near.
+- ``visits``: the predicted failure that most predicted failing paths pass near;
+- ``planned``: the planner's optima of a smooth form of ``visits``' score (IPOPT solutions under the task's constraints).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from .base import PlanningModel, QueryContext, QueryStrategy, StrategyResult
 from .coverage import CoverageStrategy
 from .frontier import FrontierStrategy
 from .paper import PaperStrategy
+from .planned import PlannedStrategy
 from .random_start import RandomStrategy
 from .rollout_uncertainty import RolloutUncertaintyStrategy
 from .staged import StagedStrategy
@@ -39,6 +41,7 @@ __all__ = [
     "RolloutUncertaintyStrategy",
     "StagedStrategy",
     "VisitsStrategy",
+    "PlannedStrategy",
     "STRATEGIES",
     "ALIASES",
     "DEFAULT_STRATEGY",
@@ -50,7 +53,7 @@ __all__ = [
 #: Name -> class of every strategy.
 STRATEGIES: dict[str, type[QueryStrategy]] = {
     cls.name: cls for cls in (PaperStrategy, RandomStrategy, CoverageStrategy, RolloutUncertaintyStrategy,
-                     FrontierStrategy, StagedStrategy, VisitsStrategy)
+                     FrontierStrategy, StagedStrategy, VisitsStrategy, PlannedStrategy)
 }
 
 #: Older names of strategies (``active`` was the paper's rule).

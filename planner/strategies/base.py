@@ -45,6 +45,10 @@ class QueryContext:
         monitor: the loop's monitor (predicted success from its fixed region-prior
             starts, by the planning model) of every round's fit so far, oldest first;
             the last is this round's (empty without a planning model or before a round).
+        planner: for a strategy that ``needs_planner``, the :class:`~planner.query.QueryPlanner` built on
+            its :meth:`QueryStrategy.planning_problem` (its terms are the strategy's to set), else ``None``.
+        plan: with :attr:`planner`, ``starts (S, D) or None -> QueryResult``: the q fit and the multistart
+            of this round (from q's components, the planner's extra starts and ``starts``), recorded by the loop.
     """
 
     policy: Any
@@ -56,6 +60,8 @@ class QueryContext:
     model: PlanningModel | None = None
     demonstrated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     monitor: tuple[float, ...] = ()
+    planner: Any = None
+    plan: Callable[[np.ndarray | None], Any] | None = None
 
     def scaled(self, Y: np.ndarray) -> np.ndarray:
         """``(Y - low) / (high - low)``: starts in units of the region's extent (the rollout strategies' distances)."""
@@ -108,6 +114,14 @@ class QueryStrategy(ABC):
     needs_model: ClassVar[bool] = False
     #: Whether it needs :attr:`QueryContext.result` (the q fit and multi-start).
     needs_result: ClassVar[bool] = False
+    #: Whether it runs the planner itself (:attr:`QueryContext.planner` and :attr:`QueryContext.plan`),
+    #: built on :meth:`planning_problem`.
+    needs_planner: ClassVar[bool] = False
+
+    def planning_problem(self, problem):
+        """The :class:`~planner.problems.Problem` this strategy's planner is built on, from the task's
+        ``problem`` (the paper's query problem). Default: ``problem`` itself."""
+        return problem
 
     @abstractmethod
     def query(self, context: QueryContext, k: int = 1) -> StrategyResult:
@@ -120,3 +134,5 @@ class QueryStrategy(ABC):
             raise InvalidInputError(f"strategy {self.name!r} needs the task's planning model, and this task has none")
         if self.needs_result and context.result is None:
             raise InvalidInputError(f"strategy {self.name!r} needs the solved query problem (context.result)")
+        if self.needs_planner and (context.planner is None or context.plan is None):
+            raise InvalidInputError(f"strategy {self.name!r} needs its query planner (context.planner and context.plan)")

@@ -90,9 +90,15 @@ class VisitsStrategy(SpreadRolloutStrategy):
             order = farthest_first(X, context.scaled(context.demonstrated_starts(C.shape[1])), k + self.fallbacks)
             info["fallback"] = "farthest from the demonstrations"
             return StrategyResult(queries=C[order], scores=np.zeros(len(order)), info=info)
+        score = self._scores(context, C, out.paths, fail)
+        order = self._order(X, score, k)
+        return StrategyResult(queries=C[order], scores=score[order], info=info)
+
+    def _scores(self, context: QueryContext, C: np.ndarray, paths, fail: np.ndarray) -> np.ndarray:
+        """The module docstring's score of every candidate (0 for a predicted success)."""
         F = np.flatnonzero(fail)
-        scale = self._scale(context, C, out.paths)
-        trails = [np.asarray(out.paths[j], dtype=float) / scale for j in F]
+        scale = self._scale(context, C, paths)
+        trails = [np.asarray(paths[j], dtype=float) / scale for j in F]
         owner = np.concatenate([np.full(len(p), n) for n, p in enumerate(trails)])
         tree = cKDTree(np.concatenate(trails))
         firsts = np.array([p[0] for p in trails])
@@ -102,8 +108,7 @@ class VisitsStrategy(SpreadRolloutStrategy):
         demonstrated = np.asarray(context.demonstrated, dtype=float)
         if self.novelty and demonstrated.ndim == 2 and len(demonstrated) and demonstrated.shape[1] == firsts.shape[1]:
             score[F] *= cKDTree(demonstrated / scale).query(firsts)[0]
-        order = self._order(X, score, k)
-        return StrategyResult(queries=C[order], scores=score[order], info=info)
+        return score
 
     @staticmethod
     def _scale(context: QueryContext, C: np.ndarray, paths) -> np.ndarray:

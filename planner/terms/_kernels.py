@@ -59,6 +59,9 @@ def kernel_lse_numpy(X: np.ndarray, p: np.ndarray, dim: int, size: int, floor: f
     """``(L (N,), ∇L (D, N), ∇²L (D, D, N) or None)`` at the columns of ``X (D, N)`` (module docstring)."""
     X = np.asarray(X, dtype=float)
     sigma, Y, b = unpack(np.asarray(p, dtype=float).reshape(-1), dim, size)
+    used = b > 0.5 * PADDED_LOG_WEIGHT  # a padded centre adds an exact zero: left out
+    if not used.all() and (used.any() or floor is not None):
+        Y, b = Y[used], b[used]
     s2 = sigma * sigma
     diff = X[None, :, :] - Y[:, :, None]  # (M, D, N)
     A = b[:, None] - 0.5 * np.einsum("mdn,d->mn", diff * diff, s2)
