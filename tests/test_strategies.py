@@ -34,8 +34,10 @@ def _feasible(task, x) -> bool:
 def _queries(task, name, k=2, seed=0):
     learner = ActiveLearner(Point2DWorld(task, seed=seed), strategy=name, seed=seed, batch=k,
                             monitor_q=name == "paper", monitor_starts=50,
-                            strategy_options={"n_candidates": 60} if name in ("coverage", "rollout_uncertainty", "frontier", "staged", "visits") else None,
+                            strategy_options={"n_candidates": 60} if name in ("coverage", "rollout_uncertainty", "frontier", "staged", "visits", "planned") else None,
                             evaluate=lambda policy: 0.0, planner_options={"n_jobs": 1})
+    if learner.strategy.needs_planner:
+        return learner, learner.propose(k)[1]
     res = learner.plan() if learner.strategy.needs_result else None
     return learner, learner.strategy.query(learner.context(res), k=k)
 
