@@ -29,7 +29,8 @@ of the ratios. The stage table's total adds the policy fit.
 Run: ``python bench/bench_query.py --task reach2d|panda [--repeats R]``
 (times are medians over the repeats; the machine is shared, compare ratios).
 ``--strategies visits,random`` adds each strategy's own query time on the loop's initial model,
-as a ratio to the same learner's warm paper plan.
+as a ratio to the same learner's warm paper plan (a strategy that runs its own planner, ``planned``,
+on a learner of its own: its rollouts, q fit and multistart, the first, cold, round left out).
 """
 
 from __future__ import annotations
@@ -409,10 +410,17 @@ def strategy_table(world, names: list[str], repeats: int, jobs: int = 1, whole: 
     print("|---|---|---|---|" + ("---|" if whole else ""))
     for name in names:
         strategy, times = make_strategy(name, **kind_strategy_options(world, name)), []
+        if strategy.needs_planner:  # it runs its own planner: a learner of its own, its cold first round left out
+            own = ActiveLearner(world, strategy=name, seed=0, monitor_q=False, planner_options={"n_jobs": jobs})
+            own.propose(1)
         for _ in range(repeats):
-            context = learner.context(learner.results[-1])
-            t = time.perf_counter()
-            strategy.query(context, k=1)
+            if strategy.needs_planner:  # its rollouts, q fit and multistart
+                t = time.perf_counter()
+                own.propose(1)
+            else:
+                context = learner.context(learner.results[-1])
+                t = time.perf_counter()
+                strategy.query(context, k=1)
             times.append(time.perf_counter() - t)
         med = float(np.median(times))
         cell = f" {(med + whole['warm_fit']) / whole['warm_total']:.2f} |" if whole else ""
