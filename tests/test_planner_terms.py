@@ -618,3 +618,6 @@ def test_rollout_terms_stay_finite_far_away_and_with_no_centres():
     assert np.all(np.isfinite(value)) and np.all(np.isfinite(grad)) and np.all(np.isfinite(hess))
     empty = FailureVisitDensity(2)
     assert Target([empty], dim=2).evaluate(np.zeros((1, 2)))[0] == pytest.approx(np.log(empty.floor))
+    value, grad, hess = empty.value_gradient_hessian(np.zeros((2, 3)), empty.parameters())
+    np.testing.assert_allclose(value, np.log(empty.floor))
+    assert not grad.any() and not hess.any()

@@ -65,7 +65,7 @@ def kernel_lse_numpy(X: np.ndarray, p: np.ndarray, dim: int, size: int, floor: f
     s2 = sigma * sigma
     diff = X[None, :, :] - Y[:, :, None]  # (M, D, N)
     A = b[:, None] - 0.5 * np.einsum("mdn,d->mn", diff * diff, s2)
-    top = A.max(axis=0)
+    top = A.max(axis=0) if len(A) else np.full(X.shape[1], -np.inf)
     if floor is not None:
         top = np.maximum(top, floor)
     e = np.exp(A - top)
