@@ -9,7 +9,7 @@ from models.errors import InvalidInputError
 from planner.loop import ActiveLearner
 from planner.multistart import SUCCESS_STATUSES
 from planner.strategies import PlannedStrategy, make_strategy
-from planner.terms import FailureVisitDensity, InformationDensity, Novelty, arc_length_resample, grid_thin
+from planner.terms import FailureShare, FailureVisitDensity, InformationDensity, Novelty, arc_length_resample, grid_thin
 from robot.point2d.world import Point2DWorld
 from robot.tasks import load_task
 
@@ -65,7 +65,7 @@ def test_the_batch_is_k_distinct_optima_and_starts_include_the_rollout_candidate
 def test_the_planner_is_built_on_the_rollout_terms_with_the_tasks_constraints(maze_round):
     learner, _, _ = maze_round
     names = learner.planner.target.names
-    assert "failure_visits" in names and "novelty" in names and "region_prior" in names
+    assert {"failure_visits", "novelty", "failure_share", "region_prior"} <= set(names)
     assert not any(isinstance(t, InformationDensity) for t in learner.planner.target.terms)
     assert [type(c) for c in learner.planner.solver.constraints] == [type(c) for c in learner.problem.constraints]
 
@@ -151,3 +151,24 @@ def test_arc_length_resample_spacing_and_a_path_that_never_moves():
     pts = arc_length_resample(path, 0.1)
     np.testing.assert_allclose(np.diff(pts[:, 0]), 0.1, atol=1e-9)
     assert len(arc_length_resample(np.zeros((30, 2)), 0.1)) == 1
+
+
+def test_the_failure_share_is_the_smoothed_share_of_failing_candidates_by_brute_force():
+    rng = np.random.default_rng(5)
+    scale, h, eps = np.array([2.0, 2.0]), 0.05, 0.01
+    C = rng.uniform(-1, 1, (200, 2))
+    fail = C[:, 0] + C[:, 1] > 0
+    term = FailureShare(2, width=h, max_candidates=250, floor=eps).set_candidates(C, fail, scale)
+    X = rng.uniform(-1, 1, (2, 30))
+    phi = term.value_and_gradient(X, term.parameters())[0]
+    for x, v in zip(X.T, phi):
+        k = np.exp(-np.sum(((x - C) / scale) ** 2, axis=1) / (2 * h * h))
+        assert v == pytest.approx(np.log((eps + k[fail].sum()) / (eps + k.sum())), abs=1e-10)
+    deep_fail, deep_success = np.array([[0.6], [0.6]]), np.array([[-0.6], [-0.6]])
+    p = term.parameters()
+    assert term.value_and_gradient(deep_fail, p)[0][0] > -0.05 > term.value_and_gradient(deep_success, p)[0][0]
+
+
+def test_every_first_query_is_predicted_to_fail_with_the_failure_share(maze_round):
+    _, _, sres = maze_round
+    assert sres.info["predicted_success_at_queries"] == 0.0

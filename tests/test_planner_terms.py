@@ -561,20 +561,24 @@ def test_query_numpy_hessian_names_bad_parameters(policy_xu, monkeypatch):
 
 
 def _rollout_terms():
-    """A failure-visit density and a novelty with a few paths and states, in a region of extent (2, 1)."""
-    from planner.terms import FailureVisitDensity, Novelty
+    """A failure-visit density, a novelty and a failure share with a few paths, states and candidates, in a
+    region of extent (2, 1)."""
+    from planner.terms import FailureShare, FailureVisitDensity, Novelty
 
     rng = np.random.default_rng(8)
     scale = np.array([2.0, 1.0])
     paths = [np.cumsum(rng.normal(0, 0.03, (60, 2)), axis=0) for _ in range(4)]
     density = FailureVisitDensity(2, reach=0.05, max_centres=300).set_paths(paths, scale)
     novelty = Novelty(2, width=0.025, max_states=200).set_states(rng.uniform(-0.3, 0.3, (80, 2)), scale)
-    return density, novelty
+    C = rng.uniform(-0.4, 0.4, (60, 2))
+    share = FailureShare(2, width=0.1, max_candidates=80).set_candidates(C, C[:, 0] > 0, scale)
+    return density, novelty, share
 
 
-@pytest.mark.parametrize("which", [0, 1])
+@pytest.mark.parametrize("which", [0, 1, 2])
 def test_rollout_terms_closed_forms_equal_casadi_and_finite_differences(which):
-    """The numpy value, gradient and Hessian of the failure-visit density and the novelty against CasADi's AD of
+    """The numpy value, gradient and Hessian of the failure-visit density, the novelty and the failure share
+    against CasADi's AD of
     their expression and batch expression, and against central differences of the numpy values."""
     term = _rollout_terms()[which]
     p = term.parameters()
@@ -610,7 +614,7 @@ def test_rollout_terms_closed_forms_equal_casadi_and_finite_differences(which):
 def test_rollout_terms_stay_finite_far_away_and_with_no_centres():
     from planner.terms import FailureVisitDensity
 
-    density, novelty = _rollout_terms()
+    density, novelty, _ = _rollout_terms()
     far = np.array([[40.0], [-30.0]])
     value, grad, hess = density.value_gradient_hessian(far, density.parameters())
     assert value[0] == pytest.approx(np.log(density.floor)) and np.all(np.isfinite(grad)) and np.all(np.isfinite(hess))

@@ -4,13 +4,16 @@ Each round the executed policy is rolled out in the task's planning model from :
 candidates (as :class:`~planner.strategies.VisitsStrategy`), and the planner's target is
 
 .. math::
-    \log \tilde p(x) = \rho_F(x) + \nu(x) + \beta \log p_\mathrm{sim}(x) + \text{the task's barriers},
+    \log \tilde p(x) = \rho_F(x) + \nu(x) + \phi_F(x) + \beta \log p_\mathrm{sim}(x) + \text{the task's barriers},
 
 where :math:`\rho_F` is the smooth density of the states the predicted-failing paths visit
 (:class:`~planner.terms.FailureVisitDensity`: about the number of failing paths that pass within
 ``reach`` of :math:`x`) and :math:`\nu` the log of a smooth distance to the nearest demonstrated state
 (:class:`~planner.terms.Novelty`, width ``reach / 2``): the logarithm of ``visits``' score, count × distance,
-made smooth. They replace the information density of the task's own query problem
+made smooth, and :math:`\phi_F \le 0` the log of the smoothed share of nearby candidates predicted to fail
+(:class:`~planner.terms.FailureShare`, on the query, option ``own_failure``), which keeps an optimum where the
+policy is predicted to fail (without it the optima drift onto the demonstrated trunk that every failing path
+shares). They replace the information density of the task's own query problem
 (:meth:`planning_problem`); the region prior, the barriers and every hard constraint are the task's
 (on the Panda the two terms live at the policy's state, the cup pose, through
 :class:`~planner.terms.MappedTerm`, while the query stays a joint configuration). Distances are in units of
@@ -41,6 +44,7 @@ import numpy as np
 
 from models.errors import InvalidInputError, SolverError
 
+from ..terms.failure_share import FailureShare
 from ..terms.failure_visits import FailureVisitDensity
 from ..terms.information_density import InformationDensity
 from ..terms.mapped import MappedTerm
@@ -63,6 +67,7 @@ class PlannedStrategy(VisitsStrategy):
         seeds: the best-scored candidates that also start IPOPT.
         max_centres: the density's fixed number of centres; max_states: the novelty's fixed number of states.
         floor: the density's :math:`\\varepsilon`, in failing paths.
+        own_failure: include :math:`\\phi`, the share of nearby candidates predicted to fail.
     """
 
     name = "planned"
@@ -70,17 +75,19 @@ class PlannedStrategy(VisitsStrategy):
 
     def __init__(self, n_candidates: int = 500, fallbacks: int = 4, radius: float = 0.125, reach: float = 0.05,
                  novelty: bool = True, seeds: int = 8, max_centres: int = 2000, max_states: int = 1000,
-                 floor: float = 0.01):
+                 floor: float = 0.01, own_failure: bool = True):
         super().__init__(n_candidates, fallbacks, radius, check_float("reach", reach, positive=True),
                          check_bool("novelty", novelty))
         self.seeds = check_int("seeds", seeds, minimum=0)
         self.max_centres = check_int("max_centres", max_centres, minimum=1)
         self.max_states = check_int("max_states", max_states, minimum=1)
         self.floor = check_float("floor", floor, positive=True)
+        self.own_failure = check_bool("own_failure", own_failure)
 
     def planning_problem(self, problem):
         """``problem`` with its information density replaced by the failure-visit density and the novelty
-        (on the same feature map when it is a :class:`~planner.terms.MappedTerm`).
+        (on the same feature map when it is a :class:`~planner.terms.MappedTerm`), and with ``own_failure``
+        the failure share on the query.
 
         Raises:
             InvalidInputError: the problem has no information-density term, or more than one.
@@ -99,14 +106,17 @@ class PlannedStrategy(VisitsStrategy):
         if replaced != 1:
             raise InvalidInputError(f"strategy {self.name!r} replaces one information-density term of the query "
                                     f"problem; this one has {replaced}")
+        if self.own_failure:
+            terms.append(FailureShare(len(problem.low), self.reach, self.n_candidates, self.floor))
         return dataclasses.replace(problem, terms=tuple(terms))
 
     @staticmethod
-    def _terms(planner) -> tuple[FailureVisitDensity, Novelty | None]:
-        """The density and the novelty among the planner's terms (inside their feature maps)."""
+    def _terms(planner) -> tuple[FailureVisitDensity, Novelty | None, FailureShare | None]:
+        """The density, the novelty and the failure share among the planner's terms (inside their feature maps)."""
         inner = [t.term if isinstance(t, MappedTerm) else t for t in planner.target.terms]
         density = next(t for t in inner if isinstance(t, FailureVisitDensity))
-        return density, next((t for t in inner if isinstance(t, Novelty)), None)
+        return (density, next((t for t in inner if isinstance(t, Novelty)), None),
+                next((t for t in inner if isinstance(t, FailureShare)), None))
 
     def query(self, context: QueryContext, k: int = 1) -> StrategyResult:
         self._check(context, k)
@@ -115,8 +125,10 @@ class PlannedStrategy(VisitsStrategy):
         fail = ~np.asarray(out.success, dtype=bool)
         info = {"predicted_success": float(np.mean(~fail)), "fallback": None}
         scale = self._scale(context, C, out.paths)
-        density, novelty = self._terms(context.planner)
+        density, novelty, share = self._terms(context.planner)
         density.set_paths([out.paths[j] for j in np.flatnonzero(fail)], scale)
+        if share is not None:
+            share.set_candidates(C, fail, np.asarray(context.high, dtype=float) - np.asarray(context.low, dtype=float))
         demonstrated = np.asarray(context.demonstrated, dtype=float)
         if novelty is not None and demonstrated.ndim == 2 and len(demonstrated) and demonstrated.shape[1] == novelty.dim:
             novelty.set_states(demonstrated, scale)

@@ -2,6 +2,7 @@
 
 from .base import Term
 from .expression import ExpressionTerm
+from .failure_share import FailureShare
 from .failure_visits import FailureVisitDensity, arc_length_resample
 from .information_density import InformationDensity
 from .joint_limits import JointLimits, log_ndtr
@@ -10,5 +11,5 @@ from .novelty import Novelty, grid_thin
 from .region_prior import RegionPrior
 from .upright import UprightPrior
 
-__all__ = ["Term", "ExpressionTerm", "FailureVisitDensity", "InformationDensity", "JointLimits", "MappedTerm", "Novelty",
+__all__ = ["Term", "ExpressionTerm", "FailureShare", "FailureVisitDensity", "InformationDensity", "JointLimits", "MappedTerm", "Novelty",
            "RegionPrior", "UprightPrior", "arc_length_resample", "grid_thin", "log_ndtr"]

@@ -21,7 +21,11 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-__all__ = ["PADDED_LOG_WEIGHT", "kernel_lse_casadi", "kernel_lse_numpy", "unpack"]
+from models.errors import InvalidInputError
+
+from .base import Term
+
+__all__ = ["PADDED_LOG_WEIGHT", "KernelTerm", "check_scale", "kernel_lse_casadi", "kernel_lse_numpy", "unpack"]
 
 #: Log weight of an unused centre: ``exp(-1e3)`` is an exact zero in double precision, every value stays finite.
 PADDED_LOG_WEIGHT = -1.0e3
@@ -80,3 +84,60 @@ def kernel_lse_numpy(X: np.ndarray, p: np.ndarray, dim: int, size: int, floor: f
                 - np.eye(dim)[:, :, None] * (s2[:, None] * pi.sum(axis=0)[None, :])[:, None, :]
                 - grad[:, None, :] * grad[None, :, :])
     return value, grad, hess
+
+
+def check_scale(scale, dim: int) -> np.ndarray:
+    """``scale`` as a ``(dim,)`` array of finite positive extents.
+
+    Raises:
+        InvalidInputError: another shape, or an extent that is not finite and > 0.
+    """
+    scale = np.asarray(scale, dtype=float).reshape(-1)
+    if scale.shape != (dim,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+        raise InvalidInputError(f"scale must be ({dim},) finite and > 0, got {scale}")
+    return scale
+
+
+class KernelTerm(Term):
+    """A term made of kernel log-sum-exps with a fixed number of centres: what the rollout-aware terms share.
+
+    A subclass sets its numeric parameters in ``self._p``, implements :meth:`batch_expression` (also its
+    one-point :meth:`expression`) and ``_derivatives(X, p, hessian) -> (value, gradient, Hessian or None)``,
+    the numpy closed form behind :meth:`value_and_gradient` and :meth:`value_gradient_hessian`.
+
+    Args:
+        dim: the dimension of the points; size: the number of centres; positive: named numbers that must be
+            finite and > 0.
+    """
+
+    def __init__(self, dim: int, size: int, **positive: float):
+        for name, value in (("dim", dim), ("size", size)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise InvalidInputError(f"{name} must be an integer >= 1, got {value!r}")
+        for name, value in positive.items():
+            if not (np.isfinite(value) and value > 0):
+                raise InvalidInputError(f"{name} must be finite and > 0, got {value}")
+        self.dim, self.size = int(dim), int(size)
+        self._p = np.zeros(0)
+
+    @property
+    def input_dim(self) -> int:
+        return self.dim
+
+    def parameters(self) -> np.ndarray:
+        return self._p.copy()
+
+    def expression(self, x, p):
+        return self.batch_expression(x, p)
+
+    def value_and_gradient(self, X, p):
+        """The term and its gradient at the columns of ``X (D, N)`` (numpy, the class docstring's formula)."""
+        value, grad, _ = self._derivatives(X, p, hessian=False)
+        return value, grad
+
+    def value_gradient_hessian(self, X, p):
+        """The term, its gradient and Hessian at the columns of ``X (D, N)`` (numpy)."""
+        return self._derivatives(X, p, hessian=True)
+
+    def _derivatives(self, X, p, hessian: bool):
+        raise NotImplementedError

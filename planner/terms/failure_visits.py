@@ -6,8 +6,7 @@ import numpy as np
 
 from models.errors import InvalidInputError
 
-from ._kernels import PADDED_LOG_WEIGHT, kernel_lse_casadi, kernel_lse_numpy
-from .base import Term
+from ._kernels import PADDED_LOG_WEIGHT, KernelTerm, check_scale, kernel_lse_casadi, kernel_lse_numpy
 
 __all__ = ["FailureVisitDensity", "arc_length_resample"]
 
@@ -31,7 +30,7 @@ def arc_length_resample(path: np.ndarray, spacing: float) -> np.ndarray:
     return np.column_stack([np.interp(at, length, path[:, d]) for d in range(path.shape[1])])
 
 
-class FailureVisitDensity(Term):
+class FailureVisitDensity(KernelTerm):
     r"""The density of the states that the executed policy's predicted-failing rollouts visit.
 
     .. math::
@@ -62,19 +61,9 @@ class FailureVisitDensity(Term):
     name = "failure_visits"
 
     def __init__(self, dim: int, reach: float = 0.05, max_centres: int = 4000, floor: float = 0.01):
-        if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 1:
-            raise InvalidInputError(f"dim must be an integer >= 1, got {dim!r}")
-        if isinstance(max_centres, bool) or not isinstance(max_centres, (int, np.integer)) or max_centres < 1:
-            raise InvalidInputError(f"max_centres must be an integer >= 1, got {max_centres!r}")
-        if not (np.isfinite(reach) and reach > 0) or not (np.isfinite(floor) and floor > 0):
-            raise InvalidInputError(f"reach and floor must be finite and > 0, got {reach} and {floor}")
-        self.dim, self.size = int(dim), int(max_centres)
+        super().__init__(dim, max_centres, reach=reach, floor=floor)
         self.reach, self.floor = float(reach), float(floor)
         self.set_paths([], np.ones(self.dim))
-
-    @property
-    def input_dim(self) -> int:
-        return self.dim
 
     @property
     def n_params(self) -> int:
@@ -87,9 +76,7 @@ class FailureVisitDensity(Term):
 
     def set_paths(self, paths, scale) -> FailureVisitDensity:
         """The centres of the failing ``paths`` (each ``(T_j, D)``, in the term's units) with extent ``scale (D,)``."""
-        scale = np.asarray(scale, dtype=float).reshape(-1)
-        if scale.shape != (self.dim,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
-            raise InvalidInputError(f"scale must be ({self.dim},) finite and > 0, got {scale}")
+        scale = check_scale(scale, self.dim)
         parts = [arc_length_resample(np.asarray(p, dtype=float) / scale, self.reach) * scale for p in paths]
         Y = np.concatenate(parts) if parts else np.zeros((0, self.dim))
         weight = 1.0 / np.sqrt(2 * np.pi)
@@ -105,20 +92,8 @@ class FailureVisitDensity(Term):
         self._p = np.concatenate([1.0 / (scale * self.reach), centres.ravel(), logw])
         return self
 
-    def parameters(self) -> np.ndarray:
-        return self._p.copy()
-
-    def expression(self, x, p):
-        return self.batch_expression(x, p)
-
     def batch_expression(self, X, p):
         return kernel_lse_casadi(X, p, self.dim, self.size, np.log(self.floor))
 
-    def value_and_gradient(self, X, p):
-        """:math:`\\rho` and its gradient at the columns of ``X (D, N)`` (numpy, the class docstring's formula)."""
-        value, grad, _ = kernel_lse_numpy(X, p, self.dim, self.size, np.log(self.floor))
-        return value, grad
-
-    def value_gradient_hessian(self, X, p):
-        """:math:`\\rho`, its gradient and Hessian at the columns of ``X (D, N)`` (numpy)."""
-        return kernel_lse_numpy(X, p, self.dim, self.size, np.log(self.floor), hessian=True)
+    def _derivatives(self, X, p, hessian: bool):
+        return kernel_lse_numpy(X, p, self.dim, self.size, np.log(self.floor), hessian=hessian)

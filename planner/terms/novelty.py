@@ -7,8 +7,7 @@ import numpy as np
 
 from models.errors import InvalidInputError
 
-from ._kernels import PADDED_LOG_WEIGHT, kernel_lse_casadi, kernel_lse_numpy
-from .base import Term
+from ._kernels import PADDED_LOG_WEIGHT, KernelTerm, check_scale, kernel_lse_casadi, kernel_lse_numpy
 
 __all__ = ["Novelty", "grid_thin"]
 
@@ -23,7 +22,7 @@ def grid_thin(X: np.ndarray, cell: float, max_points: int) -> np.ndarray:
         cell *= 2.0
 
 
-class Novelty(Term):
+class Novelty(KernelTerm):
     r"""The log of a smooth distance from :math:`x` to the nearest demonstrated state :math:`d_m`.
 
     .. math::
@@ -55,20 +54,10 @@ class Novelty(Term):
     name = "novelty"
 
     def __init__(self, dim: int, width: float = 0.025, max_states: int = 2000):
-        if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 1:
-            raise InvalidInputError(f"dim must be an integer >= 1, got {dim!r}")
-        if isinstance(max_states, bool) or not isinstance(max_states, (int, np.integer)) or max_states < 1:
-            raise InvalidInputError(f"max_states must be an integer >= 1, got {max_states!r}")
-        if not (np.isfinite(width) and width > 0):
-            raise InvalidInputError(f"width must be finite and > 0, got {width}")
-        self.dim, self.size = int(dim), int(max_states)
+        super().__init__(dim, max_states, width=width)
         self.width = float(width)
         self.tau = self.width**2
         self.set_states(np.zeros((1, self.dim)), np.ones(self.dim))
-
-    @property
-    def input_dim(self) -> int:
-        return self.dim
 
     @property
     def n_params(self) -> int:
@@ -81,9 +70,7 @@ class Novelty(Term):
 
     def set_states(self, states, scale) -> Novelty:
         """The demonstrated ``states (n, D)`` (``n >= 1``, in the term's units) with extent ``scale (D,)``."""
-        scale = np.asarray(scale, dtype=float).reshape(-1)
-        if scale.shape != (self.dim,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
-            raise InvalidInputError(f"scale must be ({self.dim},) finite and > 0, got {scale}")
+        scale = check_scale(scale, self.dim)
         states = np.atleast_2d(np.asarray(states, dtype=float))
         if states.shape[1] != self.dim or len(states) < 1:
             raise InvalidInputError(f"states must be (n >= 1, {self.dim}), got {states.shape}")
@@ -96,23 +83,8 @@ class Novelty(Term):
         self._p = np.concatenate([np.sqrt(2.0 / self.tau) / scale, centres.ravel(), logw])
         return self
 
-    def parameters(self) -> np.ndarray:
-        return self._p.copy()
-
-    def expression(self, x, p):
-        return self.batch_expression(x, p)
-
     def batch_expression(self, X, p):
         return 0.5 * ca.log(self.tau * (1.0 - kernel_lse_casadi(X, p, self.dim, self.size, None)))
-
-    def value_and_gradient(self, X, p):
-        """:math:`\\nu` and its gradient at the columns of ``X (D, N)`` (numpy, the class docstring's formula)."""
-        value, grad, _ = self._derivatives(X, p, hessian=False)
-        return value, grad
-
-    def value_gradient_hessian(self, X, p):
-        """:math:`\\nu`, its gradient and Hessian at the columns of ``X (D, N)`` (numpy)."""
-        return self._derivatives(X, p, hessian=True)
 
     def _derivatives(self, X, p, hessian: bool):
         L, gL, hL = kernel_lse_numpy(X, p, self.dim, self.size, None, hessian=hessian)
