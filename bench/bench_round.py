@@ -72,8 +72,11 @@ def run_setting(world, setting: dict, demonstrations: list, rounds: int, strateg
         if evaluate:
             timed(clock, "held-out", lambda: learner.evaluate(learner.poe))
         timed(clock, "monitor", learner.observe_monitor)
-        res = learner.plan() if learner.strategy.needs_result else None
-        sres = timed(clock, "strategy", lambda: learner.strategy.query(learner.context(res), k=learner.batch))
+        if learner.strategy.needs_planner:  # its rollouts, q fit and multistart
+            sres = timed(clock, "strategy", lambda: learner.propose(learner.batch)[1])
+        else:
+            res = learner.plan() if learner.strategy.needs_result else None
+            sres = timed(clock, "strategy", lambda: learner.strategy.query(learner.context(res), k=learner.batch))
         served = timed(clock, "teacher", lambda: learner._demonstrate(sres.queries, [], keep=True))
         timed(clock, "refit", learner._fit)
         queries.append(np.asarray(served[0]) if served else None)

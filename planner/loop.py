@@ -53,8 +53,9 @@ class ActiveLearner(Monitors):
         evaluate: ``policy -> held-out success`` (default ``world.success_rate``).
         monitor_q: build the query planner, fit ``q`` and run the multi-start every round even when the
             strategy does not read them (its ``H2(q)`` is then recorded). By default only a strategy that
-            needs the planner's result (``needs_result``) plans; the others never build it, and a
-            planner failure cannot end their run.
+            needs the planner's result (``needs_result``) or runs it itself (``needs_planner``, on its own
+            :meth:`~planner.strategies.QueryStrategy.planning_problem`) plans; the others never build it, and
+            a planner failure cannot end their run.
         problem_options: passed to ``world.query_problem`` (e.g. ``beta``).
         planner_options: passed to :class:`planner.query.QueryPlanner`, over
             the world's defaults (:func:`planner.problems.planner_kwargs`). Its ``n_jobs``
