@@ -57,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--iterations", type=int, default=0, help="rounds of query -> demonstration -> refit (default 0: plan only)")
     p.add_argument("--strategy", default=None,
                    help="query strategy, or several separated by commas: paper, random, coverage, rollout_uncertainty, frontier, staged, "
-                        "visits (planner.strategies.STRATEGIES); "
+                        "visits, planned (planner.strategies.STRATEGIES); "
                         "'both' = the default and random (default: the task kind's own where it sets one, else "
                         "visits where the task has a planning model, else random; 'both' is then random and paper "
                         "where random is the default)")

@@ -10,7 +10,7 @@ from models.poe import CalibratedTracker, ProductOfExperts
 
 from .strategies import DEFAULT_STRATEGY, STRATEGIES
 
-__all__ = ["DEFAULT_WITHOUT_MODEL", "LOOSE_SLOPE_FACTOR", "SLOPE_FACTORS", "AUTO_SLOPES", "STABILIZERS", "fitted_stabilizer", "stabilizer_candidates", "auto_stabilizer", "default_strategy",
+__all__ = ["DEFAULT_WITHOUT_MODEL", "LOOSE_SLOPE_FACTOR", "SLOPE_FACTORS", "AUTO_SLOPES", "STABILIZERS", "fitted_stabilizer", "executed_tracker", "stabilizer_candidates", "auto_stabilizer", "default_strategy",
            "kind_strategy_options", "kind_tracker"]
 
 #: How the stabilising tracker's covariance is set: fitted to the demonstrations' residuals every refit
@@ -114,3 +114,23 @@ def auto_stabilizer(policy, trackers: dict, success, fidelity=None, n_starts: in
         return kept[0], rates, {}
     reproductions = {name: fidelity(poes[name]) for name in kept}
     return min(kept, key=lambda name: (reproductions[name].error, kept.index(name))), rates, reproductions
+
+
+def executed_tracker(setting: str, base, defaults, states, actions, auto=None) -> tuple[str, object, dict, dict]:
+    """The executed policy's tracker under the stabilizer ``setting``, fitted to ``(states, actions)``:
+    ``(name, tracker, rates, reproductions)``.
+
+    With ``auto = (policy, success, fidelity, n_starts)`` (``setting == "auto"`` and a planning model),
+    :func:`auto_stabilizer`'s choice among :func:`stabilizer_candidates` (its ``rates`` and
+    ``reproductions``); else the setting's own tracker (``auto`` without a model is ``calibrated``;
+    ``goal-anchored`` is ``calibrated`` where the kind's fit is floor-anchored already), with empty dicts.
+    """
+    if auto is not None:
+        policy, success, fidelity, n_starts = auto
+        trackers = stabilizer_candidates(base, defaults, states, actions)
+        name, rates, reproductions = auto_stabilizer(policy, trackers, success, fidelity, n_starts=n_starts)
+        return name, trackers[name], rates, reproductions
+    name = "calibrated" if setting == "auto" else setting
+    if name == "goal-anchored" and kind_tracker(base, defaults).anchor == "floor":
+        name = "calibrated"
+    return name, fitted_stabilizer(name, base, defaults, states, actions), {}, {}

@@ -14,8 +14,7 @@ from models.poe import ProductOfExperts
 
 from .defaults import BATCH, MAX_REPRODUCTION_ERROR, N_QUERIES, SEED, STOP_AT
 from .monitors import Monitors
-from .kinds import (STABILIZERS, auto_stabilizer, default_strategy, fitted_stabilizer, kind_strategy_options, kind_tracker,
-                    stabilizer_candidates)
+from .kinds import STABILIZERS, auto_stabilizer, default_strategy, executed_tracker, kind_strategy_options, kind_tracker
 from .parallel import resolve_jobs
 from .problems import Problem, planner_kwargs
 from .query import QueryPlanner, QueryResult
@@ -203,21 +202,14 @@ class ActiveLearner(Monitors):
         self._monitor_rate = None  # the monitor of this fit, computed once (here with auto, else on first use)
         self._reproduction = None  # the fidelity monitor of this fit, computed on first use
         self._references = None  # the demonstrations it compares with, in the policy's space
-        defaults, base = self.world.defaults, self._base_tracker
-        if self.stabilizer == "auto" and self.model is not None:
-            trackers = stabilizer_candidates(base, defaults, states, actions)
-            choice, rates, reproductions = auto_stabilizer(self.policy, trackers, self._monitor_success,
-                                                           self._reproduction_of, n_starts=len(self.monitor))
+        auto = self.stabilizer == "auto" and self.model is not None
+        choice, self.tracker, rates, reproductions = executed_tracker(
+            self.stabilizer, self._base_tracker, self.world.defaults, states, actions,
+            (self.policy, self._monitor_success, self._reproduction_of, len(self.monitor)) if auto else None)
+        if auto:
             self._monitor_rate = rates[choice]
             self._reproduction = reproductions.get(choice)  # measured already (else on first use)
-            tracker = trackers[choice]
-        else:
-            choice = "calibrated" if self.stabilizer == "auto" else self.stabilizer
-            if choice == "goal-anchored" and kind_tracker(base, defaults).anchor == "floor":
-                choice = "calibrated"  # the kind's calibrated fit is goal-anchored already
-            tracker = fitted_stabilizer(choice, base, defaults, states, actions)
         self.stabilizer_used = choice
-        self.tracker = tracker
 
     @property
     def poe(self) -> ProductOfExperts:
