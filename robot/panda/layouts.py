@@ -319,7 +319,8 @@ def initial_starts(data: dict, part: dict, rng: np.random.Generator, n: int = N_
     that task's (:func:`robot.panda.teacher.goal_configuration`), to be written into the file.
 
     Raises:
-        TaskError: fewer than ``n`` starts in ``max_poses`` poses, or no goal configuration.
+        TaskError: fewer than ``n`` starts in ``max_poses`` poses, no goal configuration, or an open side
+            the teacher cannot plan its insertion through (``"no insertion through <side>"``).
     """
     from robot.panda.feasibility import feasibility_margin
     from robot.panda.model import load_panda
@@ -329,12 +330,19 @@ def initial_starts(data: dict, part: dict, rng: np.random.Generator, n: int = N_
     from robot.panda.teacher import PandaTeacher
     from robot.tasks.panda import PandaTask
 
+    from robot.panda.insertion import insertion_path
+
     task = PandaTask.from_dict(data, f"{data['name']} (IK seeds)")
     world = world_for(task)
     try:
         teacher = PandaTeacher(task, collision=world)
     except ActiveBGMMError as exc:
         raise TaskError(f"no goal configuration: {exc}") from None
+    for side in task.box.open_sides:  # first: a failed insertion is not cached, every demonstration would retry it
+        try:
+            insertion_path(task, side)
+        except ActiveBGMMError:
+            raise TaskError(f"no insertion through {side}") from None
     solver = UprightStartSolver(task, lambda q: feasibility_margin(task, world, q),
                                 CupFeatures(load_panda(), task.cup.placement))
     lo, hi = np.asarray(part["low"]), np.asarray(part["high"])
@@ -468,11 +476,7 @@ def _attempt(seed: int, attempt: int, fraction: float, draws: int):
     obox = OpenBox(np.array(b["position"]), b["yaw"], np.array(CAVITY), WALL, tuple(b["open_sides"]))
     first = data["region_of_interest"][0]
     part = near_part(first, obox, _region_side(first))
-    try:
-        starts, goal = initial_starts(data, part, rng)
-    except ActiveBGMMError as exc:
-        raise TaskError(f"initial starts: {exc}") from None
-    _check_insertions(data, starts, goal)
+    starts, goal = initial_starts(data, part, rng)
     data = task_table(name, b, data["obstacles"], data["region_of_interest"], starts, goal)
     header = (f"A generated Panda layout: python -m robot.panda.layouts --seeds {seed} (attempt {attempt}).\n"
               f"{notes}.\nRules and constants: robot/panda/layouts.py.")
@@ -481,20 +485,6 @@ def _attempt(seed: int, attempt: int, fraction: float, draws: int):
 
     task = task_from_dict(tomllib.loads(text), f"{name}.toml")
     return text, task, check_teachable(task, fraction, draws)
-
-
-def _check_insertions(data: dict, starts, goal) -> None:
-    """Every open side the teacher plans its insertion through (else a TaskError naming the side)."""
-    from robot.panda.insertion import insertion_path
-    from robot.tasks.panda import PandaTask
-
-    trial = task_table(data["name"], data["box"], data["obstacles"], data["region_of_interest"], starts, goal)
-    task = PandaTask.from_dict(trial, data["name"])
-    for side in data["box"]["open_sides"]:
-        try:
-            insertion_path(task, side)
-        except ActiveBGMMError:
-            raise TaskError(f"no insertion through {side}") from None
 
 
 def _reason(exc: TaskError) -> str:
