@@ -18,15 +18,16 @@ radians relative to the robot base (``panda_link0``, z up, the table top at
 * **Goal.** The cup centre 2.5 cm above the cavity floor on the cavity's
   axis, heading ``yaw + π/2`` when ``-y`` is open (entering the ``-y`` side
   straight, the ``-x`` side diagonally, as on ``panda_box``), else ``yaw``.
-* **Region of interest.** One box of cup poses per open side,
-  :func:`region_boxes` with the rule :data:`GENERATED`.
+* **Region of interest.** A band of cup poses beside each open side (world-aligned
+  boxes), :func:`region_boxes` with the rule :data:`GENERATED`.
 * **Obstacles.** The table and the box's pedestal; a post (:data:`POST`)
   standing in one open side's region; with probability 1/2 a low wall
   segment (:data:`WALL_SEGMENT`) across the far part of a side's region; with
   probability 1/2 a shelf plate (:data:`SHELF`) above part of a region.
-* **Initial demonstrations.** :data:`N_STARTS` starts by upright IK with the
-  cup in the near half of the first open side's region (one part of the
-  region only), each one the teacher demonstrates from.
+* **Initial demonstrations.** :data:`N_STARTS` starts by upright IK
+  (:func:`initial_starts`) with the cup in the near half of the region's first
+  box (:func:`near_part`; one part of the region only), each one the teacher
+  demonstrates from.
 
 The layout is kept when its task file loads (every load-time check of
 :func:`robot.tasks.load_task`) and passes :func:`robot.panda.teachable.check_teachable`;
@@ -57,8 +58,8 @@ import numpy as np
 from models.errors import ActiveBGMMError, TaskError
 
 __all__ = [
-    "GENERATED", "WIDE", "Layout", "RegionRule", "draw_layout", "generate_layout", "initial_starts",
-    "region_boxes", "to_toml",
+    "GENERATED", "WIDE", "Layout", "RegionRule", "base_obstacles", "draw_layout", "generate_layout",
+    "initial_starts", "near_part", "region_boxes", "task_table", "to_toml",
 ]
 
 #: Horizontal distance from the base to the cavity centre (m): the Panda reaches ~0.85 m from its
