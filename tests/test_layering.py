@@ -166,14 +166,9 @@ def test_the_loader_imports_no_kind_and_the_kinds_import_no_other_kind():
     assert not across, f"imports between kinds: {across}"
 
 
-#: Files still over the limit, each to be split (the test fails when one is no longer over it).
-_LONG_FILES = {"bench/learning_curves.py"}
-
-
 def test_no_python_file_is_over_400_lines():
     files = [p for p in ROOT.rglob("*.py") if not any(part.startswith(".") for part in p.relative_to(ROOT).parts)]
     lengths = {str(p.relative_to(ROOT)): len(p.read_text(encoding="utf-8").splitlines()) for p in files}
     assert len(lengths) > 100
-    long = sorted(f"{f} ({n} lines)" for f, n in lengths.items() if n > 400 and f not in _LONG_FILES)
+    long = sorted(f"{f} ({n} lines)" for f, n in lengths.items() if n > 400)
     assert not long, "files over 400 lines: " + ", ".join(long)
-    assert all(lengths.get(f, 0) > 400 for f in _LONG_FILES), "a file of _LONG_FILES is no longer over 400 lines"
