@@ -98,11 +98,10 @@ class CalibratedTracker:
     least-squares slope of :math:`r_t - b` on :math:`d_t^2` through the origin. The residuals
     near the goal measure how the teacher *arrives* (at speed, then stopping), not where the
     flow ends: the tracker's fixed point is the goal exactly, while the BGMM's conditional mean
-    there is biased by the mixture's smoothing (``|μ_b(x_g)|`` of a few cm/s on the Panda). The
-    product's fixed point moves off the goal by about that bias times :math:`b / (b + σ_b^2)`,
-    so a ``b`` measured from the residuals (anchored, 10 %: ``b ≈ 3–7·10⁻³``) leaves it 0.5–1 cm
-    off and the rollouts settle 2–5 cm short of a 2 cm tolerance once the data grows (README,
-    Panda); at the floor it is 1–2 mm off.
+    there is biased by the mixture's smoothing. The product's fixed point moves off the goal by
+    about that bias times :math:`b / (b + σ_b^2)`, so a ``b`` measured from the residuals leaves
+    it off by a multiple of the floor's offset, enough for the rollouts to settle short of the
+    goal's tolerance once the data grows (docs/math.md §8).
 
     **Per-axis fit** (``axes="per-axis"``): the same fit on each action axis's own squared
     residual :math:`(u_{t,j} - \mu_{s,j}(x_t))^2`, so that
@@ -114,9 +113,8 @@ class CalibratedTracker:
     isotropic variance is the mean of very different residuals: the demonstrated yaw rates
     (up to 2 rad/s) make it too tight for the translations' scale it does not fit and, on
     the yaw rate, tight enough to pull the product's yaw rate toward the tracker's; through
-    the BGMM's correlation of yaw rate and speed that slows the translation too (one
-    demonstrated state: BGMM 0.99 m/s, product 0.26 m/s). Per axis, the yaw rate's own
-    residuals set its variance (README, Panda "the tracker per axis").
+    the BGMM's correlation of yaw rate and speed that slows the translation too. Per axis, the
+    yaw rate's own residuals set its variance.
 
     Args:
         tracker: the :class:`LinearTracker` whose mean is kept.

@@ -31,9 +31,8 @@ AUTO_SLOPES = ("goal-anchored", "goal-anchored-loose")
 LOOSE_SLOPE_FACTOR = SLOPE_FACTORS["goal-anchored-loose"]
 
 
-#: The default of a world without a planning model (measured on the Panda, README: the
-#: paper's rule fell from 0.36 / 0.38 to 0.04 / 0.06 held-out success over 5 rounds, random
-#: stayed at 0.44 / 0.28).
+#: The default of a world without a planning model (on the Panda the paper's rule fell behind
+#: random: the Panda's learning curves in docs/benchmarks.md).
 DEFAULT_WITHOUT_MODEL = "random"
 
 
