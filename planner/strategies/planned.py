@@ -68,6 +68,9 @@ class PlannedStrategy(VisitsStrategy):
         max_centres: the density's fixed number of centres; max_states: the novelty's fixed number of states.
         floor: the density's :math:`\\varepsilon`, in failing paths.
         own_failure: include :math:`\\phi`, the share of nearby candidates predicted to fail.
+        rank: the order of the optima: ``"target"`` (their log target) or ``"visits"`` (each optimum's
+            :class:`~planner.strategies.VisitsStrategy` score as a start, among the candidates' and the
+            optima's predicted paths; ties by the log target).
     """
 
     name = "planned"
@@ -75,7 +78,7 @@ class PlannedStrategy(VisitsStrategy):
 
     def __init__(self, n_candidates: int = 500, fallbacks: int = 4, radius: float = 0.125, reach: float = 0.05,
                  novelty: bool = True, seeds: int = 8, max_centres: int = 2000, max_states: int = 1000,
-                 floor: float = 0.01, own_failure: bool = True):
+                 floor: float = 0.01, own_failure: bool = True, rank: str = "target"):
         super().__init__(n_candidates, fallbacks, radius, check_float("reach", reach, positive=True),
                          check_bool("novelty", novelty))
         self.seeds = check_int("seeds", seeds, minimum=0)
@@ -83,6 +86,9 @@ class PlannedStrategy(VisitsStrategy):
         self.max_states = check_int("max_states", max_states, minimum=1)
         self.floor = check_float("floor", floor, positive=True)
         self.own_failure = check_bool("own_failure", own_failure)
+        if rank not in ("target", "visits"):
+            raise InvalidInputError(f"strategy option 'rank' must be 'target' or 'visits', got {rank!r}")
+        self.rank = rank
 
     def planning_problem(self, problem):
         """``problem`` with its information density replaced by the failure-visit density and the novelty
@@ -147,7 +153,14 @@ class PlannedStrategy(VisitsStrategy):
                      else farthest_first(X, context.scaled(context.demonstrated_starts(C.shape[1])), k + self.fallbacks))
             return StrategyResult(queries=C[order], scores=np.zeros(len(order)), info=info)
         Q = np.array([c.x for c in res.candidates], dtype=float)
-        order = spread_order(context.scaled(Q), np.arange(len(Q)), k, self.radius, k + self.fallbacks)
+        ranked = np.arange(len(Q))  # the planner's order: by log target
+        if self.rank == "visits" and fail.any():
+            on = context.model.simulate(context.rollout_policy, Q, record=True)
+            pool_fail = np.concatenate([fail, ~np.asarray(on.success, dtype=bool)])
+            score = self._scores(context, np.vstack([C, Q]), list(out.paths) + list(on.paths), pool_fail)[len(C):]
+            ranked = np.argsort(-score, kind="stable")
+            info["visits_score"] = float(score[ranked[0]])
+        order = spread_order(context.scaled(Q), ranked, k, self.radius, k + self.fallbacks)
         first = res.candidates[order[0]]
         given = [-2 - s for s in first.seeds if s <= -2]
         info["n_optima"] = len(Q)
