@@ -172,3 +172,20 @@ def test_the_failure_share_is_the_smoothed_share_of_failing_candidates_by_brute_
 def test_every_first_query_is_predicted_to_fail_with_the_failure_share(maze_round):
     _, _, sres = maze_round
     assert sres.info["predicted_success_at_queries"] == 0.0
+
+
+def test_rank_visits_puts_the_optimum_with_the_best_visits_score_first():
+    """``rank="visits"``: every query is still an optimum of the planner, and the first one scores as a
+    visits start (so it is predicted to fail)."""
+    learner = _learner(k=1, rank="visits")
+    res, sres = learner.propose(1)
+    optima = {c.x for c in res.candidates}
+    assert all(tuple(q) in optima for q in sres.queries)
+    Q = np.array([c.x for c in res.candidates])
+    out = learner.model.simulate(learner.poe, Q, record=True)
+    assert not np.all(out.success), "the maze's first round has predicted failures among the optima"
+    assert sres.info["visits_score"] > 0
+    first = learner.model.simulate(learner.poe, sres.queries[:1]).success
+    assert not first[0]  # a positive visits score is a predicted failure
+    with pytest.raises(InvalidInputError, match="'rank' must be 'target' or 'visits'"):
+        PlannedStrategy(rank="best")
