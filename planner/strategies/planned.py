@@ -78,7 +78,7 @@ class PlannedStrategy(VisitsStrategy):
 
     def __init__(self, n_candidates: int = 500, fallbacks: int = 4, radius: float = 0.125, reach: float = 0.05,
                  novelty: bool = True, seeds: int = 8, max_centres: int = 2000, max_states: int = 1000,
-                 floor: float = 0.01, own_failure: bool = True, rank: str = "target"):
+                 floor: float = 0.01, own_failure: bool = True, rank: str = "visits"):
         super().__init__(n_candidates, fallbacks, radius, check_float("reach", reach, positive=True),
                          check_bool("novelty", novelty))
         self.seeds = check_int("seeds", seeds, minimum=0)
