@@ -154,11 +154,13 @@ class PlannedStrategy(VisitsStrategy):
             return StrategyResult(queries=C[order], scores=np.zeros(len(order)), info=info)
         Q = np.array([c.x for c in res.candidates], dtype=float)
         ranked = np.arange(len(Q))  # the planner's order: by log target
+        key = np.array([c.log_target for c in res.candidates], dtype=float)  # the score of the order
         if self.rank == "visits" and fail.any():
             on = context.model.simulate(context.rollout_policy, Q, record=True)
             pool_fail = np.concatenate([fail, ~np.asarray(on.success, dtype=bool)])
             score = self._scores(context, np.vstack([C, Q]), list(out.paths) + list(on.paths), pool_fail)[len(C):]
             ranked = np.argsort(-score, kind="stable")
+            key = score
             info["visits_score"] = float(score[ranked[0]])
         order = spread_order(context.scaled(Q), ranked, k, self.radius, k + self.fallbacks)
         first = res.candidates[order[0]]
@@ -169,4 +171,4 @@ class PlannedStrategy(VisitsStrategy):
             info["moved"] = float(np.linalg.norm(context.scaled(Q[order[0]]) - X[seeds[given[0]]]))
         chosen = Q[order[:k]]
         info["predicted_success_at_queries"] = float(np.mean(context.model.simulate(context.rollout_policy, chosen).success))
-        return StrategyResult(queries=Q[order], scores=np.array([res.candidates[i].log_target for i in order]), info=info)
+        return StrategyResult(queries=Q[order], scores=key[order], info=info)
