@@ -75,13 +75,14 @@ def stabilizer_candidates(base, defaults, states, actions) -> dict:
     ``calibrated`` (the kind's fit), ``goal-anchored`` (absent where the kind's fit already is),
     ``goal-anchored-loose`` and ``fixed`` (``base``, the LQR's own). ``goal-anchored-mid`` is a setting
     only: as a fifth candidate it changed the 2D layouts' choices without a measured gain there."""
-    out = {"calibrated": kind_tracker(base, defaults).fit(states, actions)}
-    for name in AUTO_SLOPES:
-        if name == "goal-anchored" and out["calibrated"].anchor == "floor":
-            continue
-        out[name] = fitted_stabilizer(name, base, defaults, states, actions)
-    out["fixed"] = base
-    return out
+    names = ("calibrated", *AUTO_SLOPES, "fixed")
+    return {name: fitted_stabilizer(name, base, defaults, states, actions) for name in names
+            if not (name == "goal-anchored" and _calibrated_is_goal_anchored(base, defaults))}
+
+
+def _calibrated_is_goal_anchored(base, defaults) -> bool:
+    """Whether the kind's calibrated fit is floor-anchored already (``goal-anchored`` is then ``calibrated``)."""
+    return kind_tracker(base, defaults).anchor == "floor"
 
 
 def fitted_stabilizer(name: str, base, defaults, states, actions):
@@ -130,6 +131,6 @@ def executed_tracker(setting: str, base, defaults, states, actions, auto=None) -
         name, rates, reproductions = auto_stabilizer(policy, trackers, success, fidelity, n_starts=n_starts)
         return name, trackers[name], rates, reproductions
     name = "calibrated" if setting == "auto" else setting
-    if name == "goal-anchored" and kind_tracker(base, defaults).anchor == "floor":
+    if name == "goal-anchored" and _calibrated_is_goal_anchored(base, defaults):
         name = "calibrated"
     return name, fitted_stabilizer(name, base, defaults, states, actions), {}, {}

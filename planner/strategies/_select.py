@@ -48,6 +48,13 @@ class SpreadRolloutStrategy(QueryStrategy):
         C = np.asarray(context.sample(self.n_candidates), dtype=float)
         return C, context.scaled(C)
 
+    def _rollouts(self, context: QueryContext):
+        """``(C, X, out, fail)``: :meth:`_candidates`, the planning model's recorded rollouts of the executed
+        policy from them and the ``(n_candidates,)`` mask of the predicted failures."""
+        C, X = self._candidates(context)
+        out = context.model.simulate(context.rollout_policy, C, record=True)
+        return C, X, out, ~np.asarray(out.success, dtype=bool)
+
     def _order(self, X: np.ndarray, score: np.ndarray, k: int) -> np.ndarray:
         """The ``k + fallbacks`` best by ``score`` (stable), the first ``k`` spread by ``radius``."""
         return spread_order(X, np.argsort(-score, kind="stable"), k, self.radius, k + self.fallbacks)

@@ -126,9 +126,7 @@ class PlannedStrategy(VisitsStrategy):
 
     def query(self, context: QueryContext, k: int = 1) -> StrategyResult:
         self._check(context, k)
-        C, X = self._candidates(context)
-        out = context.model.simulate(context.rollout_policy, C, record=True)
-        fail = ~np.asarray(out.success, dtype=bool)
+        C, X, out, fail = self._rollouts(context)
         info = {"predicted_success": float(np.mean(~fail)), "fallback": None}
         scale = self._scale(context, C, out.paths)
         density, novelty, share = self._terms(context.planner)
@@ -155,6 +153,7 @@ class PlannedStrategy(VisitsStrategy):
         Q = np.array([c.x for c in res.candidates], dtype=float)
         ranked = np.arange(len(Q))  # the planner's order: by log target
         key = np.array([c.log_target for c in res.candidates], dtype=float)  # the score of the order
+        on = None  # the optima's own rollouts, where the order needs them
         if self.rank == "visits" and fail.any():
             on = context.model.simulate(context.rollout_policy, Q, record=True)
             pool_fail = np.concatenate([fail, ~np.asarray(on.success, dtype=bool)])
@@ -169,6 +168,7 @@ class PlannedStrategy(VisitsStrategy):
         info["seeded_by"] = "candidate" if given else "q" if any(s >= 0 for s in first.seeds) else "uniform"
         if given:
             info["moved"] = float(np.linalg.norm(context.scaled(Q[order[0]]) - X[seeds[given[0]]]))
-        chosen = Q[order[:k]]
-        info["predicted_success_at_queries"] = float(np.mean(context.model.simulate(context.rollout_policy, chosen).success))
+        reached = (np.asarray(on.success, dtype=bool)[order[:k]] if on is not None
+                   else context.model.simulate(context.rollout_policy, Q[order[:k]]).success)
+        info["predicted_success_at_queries"] = float(np.mean(reached))
         return StrategyResult(queries=Q[order], scores=key[order], info=info)

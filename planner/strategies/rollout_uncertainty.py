@@ -35,9 +35,7 @@ class RolloutUncertaintyStrategy(SpreadRolloutStrategy):
 
     def query(self, context: QueryContext, k: int = 1) -> StrategyResult:
         self._check(context, k)
-        C, X = self._candidates(context)
-        out = context.model.simulate(context.rollout_policy, C, record=True)
-        fail = ~np.asarray(out.success, dtype=bool)
+        C, X, out, fail = self._rollouts(context)
         score = np.full(len(C), -np.inf)
         for i in np.flatnonzero(fail):
             h = renyi2(context.policy.condition(out.paths[i]).moment_matched("epistemic"))

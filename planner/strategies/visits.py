@@ -82,9 +82,7 @@ class VisitsStrategy(SpreadRolloutStrategy):
 
     def query(self, context: QueryContext, k: int = 1) -> StrategyResult:
         self._check(context, k)
-        C, X = self._candidates(context)
-        out = context.model.simulate(context.rollout_policy, C, record=True)
-        fail = ~np.asarray(out.success, dtype=bool)
+        C, X, out, fail = self._rollouts(context)
         info = {"predicted_success": float(np.mean(~fail)), "fallback": None}
         if not fail.any():  # nothing to repair: farthest from the demonstrations
             order = farthest_first(X, context.scaled(context.demonstrated_starts(C.shape[1])), k + self.fallbacks)

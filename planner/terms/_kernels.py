@@ -119,10 +119,22 @@ class KernelTerm(Term):
                 raise InvalidInputError(f"{name} must be finite and > 0, got {value}")
         self.dim, self.size = int(dim), int(size)
         self._p = np.zeros(0)
+        self._used = 0
 
     @property
     def input_dim(self) -> int:
         return self.dim
+
+    @property
+    def n_params(self) -> int:
+        """A scale ``(D,)`` and, per centre, its point ``(D,)`` and weight (a subclass with more per centre
+        overrides it)."""
+        return self.dim + self.size * (self.dim + 1)
+
+    @property
+    def n_used(self) -> int:
+        """Centres in use (the rest have zero weight)."""
+        return self._used
 
     def parameters(self) -> np.ndarray:
         return self._p.copy()

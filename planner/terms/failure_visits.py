@@ -65,15 +65,6 @@ class FailureVisitDensity(KernelTerm):
         self.reach, self.floor = float(reach), float(floor)
         self.set_paths([], np.ones(self.dim))
 
-    @property
-    def n_params(self) -> int:
-        return self.dim + self.size * (self.dim + 1)
-
-    @property
-    def n_used(self) -> int:
-        """Centres in use (the rest have zero weight)."""
-        return self._used
-
     def set_paths(self, paths, scale) -> FailureVisitDensity:
         """The centres of the failing ``paths`` (each ``(T_j, D)``, in the term's units) with extent ``scale (D,)``."""
         scale = check_scale(scale, self.dim)

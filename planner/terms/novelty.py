@@ -59,15 +59,6 @@ class Novelty(KernelTerm):
         self.tau = self.width**2
         self.set_states(np.zeros((1, self.dim)), np.ones(self.dim))
 
-    @property
-    def n_params(self) -> int:
-        return self.dim + self.size * (self.dim + 1)
-
-    @property
-    def n_used(self) -> int:
-        """States in use (the rest have zero weight)."""
-        return self._used
-
     def set_states(self, states, scale) -> Novelty:
         """The demonstrated ``states (n, D)`` (``n >= 1``, in the term's units) with extent ``scale (D,)``."""
         scale = check_scale(scale, self.dim)
