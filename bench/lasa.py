@@ -59,8 +59,14 @@ machine, command, date, per-shape means, the targets), ``bench/results/lasa.md``
 and ``bench/results/lasa.png`` (rollouts over the demonstrations). ``--compare-units`` runs the
 benchmark with the task written in mm and in m and diffs the two tables.
 
+``--seeds N`` repeats every fold with seeds 0 .. N-1: the session's ``seed`` (the BGMM's initialisation)
+for ours and gmr's ``random_state`` (its k-means++ start), paired by seed; every number of the table
+is then the mean over the seeds' rollouts. Both fits move with the seed (gmr's DTW on one shape by a
+factor of several), so the per-shape comparison of one seed says as much about the two starts as
+about the two methods.
+
 Run: ``python bench/lasa.py [--quick | --shapes Angle,Sshape] [--split alt|loo] [--unit mm|m]
-[--compare-units] [--jobs 2] [--out bench/results/lasa] [--figure docs/figures/lasa_rollouts.png]``.
+[--seeds N] [--compare-units] [--jobs 2] [--out bench/results/lasa] [--figure docs/figures/lasa_rollouts.png]``.
 
 Cost: about 8 s of CPU per shape and unit on the ``alt`` split (one session fit, 9 rollouts, 9 DTWs);
 ``loo`` fits 7 sessions and rolls out 21 times per shape.
@@ -114,12 +120,13 @@ class Fitted:
     fit_seconds: float
 
 
-def fit(task_path: Path, demo_files: list[Path], folder: Path) -> Fitted:
-    """The tool's user path: a session in ``folder`` (new or empty) on the task file and the demonstrations."""
-    from robot.session import Session
+def fit(task_path: Path, demo_files: list[Path], folder: Path, seed: int = 0) -> Fitted:
+    """The tool's user path: a session in ``folder`` (new or empty) on the task file and the demonstrations,
+    with the session setting ``seed`` (the BGMM's)."""
+    from robot.session import Session, SessionSettings
 
     t0 = time.perf_counter()
-    session = Session.create(folder, task_path, demos=demo_files)
+    session = Session.create(folder, task_path, demos=demo_files, settings=SessionSettings(seed=seed))
     learner = session.learner(jobs=1)
     return Fitted(learner, int(learner.policy.predictive_.n_components), time.perf_counter() - t0)
 
@@ -241,15 +248,21 @@ def metrics(path_mm: np.ndarray, demo_mm: np.ndarray, tol_mm: float) -> dict:
 # ============================================================================ one shape
 
 
-def run_shape(name: str, split: str = "alt", unit: str = "mm") -> dict:
-    """Every fold of ``split`` on one shape: ``{"rows": [...], "paths": [...]}`` (paths in mm, for the figure)."""
+def run_shape(name: str, split: str = "alt", unit: str = "mm", seeds: tuple[int, ...] = (0,)) -> dict:
+    """Every fold of ``split`` on one shape, once per seed (ours: the session's ``seed``; gmr: its
+    ``random_state``): ``{"rows": [...], "paths": [...]}`` (paths in mm, for the figure: the first seed's)."""
     from threadpoolctl import threadpool_limits
 
+    rows, paths = [], []
     with threadpool_limits(limits=1, user_api="blas"):  # tiny matrices: BLAS threads only add contention
-        return _run_shape(name, split, unit)
+        for seed in seeds:
+            res = _run_shape(name, split, unit, int(seed))
+            rows += res["rows"]
+            paths += res["paths"] if seed == seeds[0] else []
+    return {"rows": rows, "paths": paths, "train_plot": res["train_plot"]}
 
 
-def _run_shape(name: str, split: str, unit: str) -> dict:
+def _run_shape(name: str, split: str, unit: str, seed: int) -> dict:
     shape = load_shape(name)
     f = UNITS[unit]
     rows, paths = [], []
@@ -264,8 +277,8 @@ def _run_shape(name: str, split: str, unit: str) -> dict:
             for i, (x, u) in zip(train, pairs):
                 files.append(tmp / f"demo{i}.npz")
                 np.savez(files[-1], states=x * f, actions=u * f)
-            fitted = fit(task_path, files, tmp / "session")
-        gmr_velocity, gmr_seconds = fit_gmr(pairs, fitted.n_components, f)
+            fitted = fit(task_path, files, tmp / "session", seed)
+        gmr_velocity, gmr_seconds = fit_gmr(pairs, fitted.n_components, f, seed=seed)
         runs = {"executed": (lambda s: rollout_executed(fitted, s), fitted.fit_seconds),
                 "bgmm": (lambda s: euler_path(bgmm_velocity(fitted), s, task_mm, f), fitted.fit_seconds),
                 "gmr": (lambda s: euler_path(gmr_velocity, s, task_mm, f), gmr_seconds)}
@@ -277,7 +290,7 @@ def _run_shape(name: str, split: str, unit: str) -> dict:
                 seconds = time.perf_counter() - t0
                 states_mm = path.states / f
                 rows.append({"shape": name, "unit": unit, "split": split, "fold": fold, "method": method,
-                             "test_demo": j, "train_demos": list(train), "n_components": fitted.n_components,
+                             "test_demo": j, "train_demos": list(train), "seed": seed, "n_components": fitted.n_components,
                              "steps": len(states_mm) - 1, "reason": path.reason, "fit_s": fit_s,
                              "rollout_s": seconds, **metrics(states_mm, demo, task_mm["tolerance"])})
                 paths.append({"method": method, "test_demo": j, "fold": fold, "states": states_mm})
@@ -287,10 +300,10 @@ def _run_shape(name: str, split: str, unit: str) -> dict:
 # ============================================================================ main
 
 
-def run(shapes: list[str], split: str, unit: str, jobs: int) -> list[dict]:
+def run(shapes: list[str], split: str, unit: str, jobs: int, seeds: tuple[int, ...] = (0,)) -> list[dict]:
     from planner.parallel import fork_map
 
-    return fork_map(lambda s: run_shape(s, split, unit), shapes, jobs, what="LASA shapes")
+    return fork_map(lambda s: run_shape(s, split, unit, seeds), shapes, jobs, what="LASA shapes")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -301,12 +314,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--unit", choices=sorted(UNITS), default="mm", help="length unit of the task and demonstration files")
     ap.add_argument("--compare-units", action="store_true", help="run in mm and in m and diff the tables")
     ap.add_argument("--jobs", type=int, default=1, help="processes, one shape each")
+    ap.add_argument("--seeds", type=int, default=1,
+                    help="runs per shape with seeds 0 .. N-1 (ours: the BGMM's; gmr: its k-means++ start); "
+                         "the table's numbers are means over them")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "lasa"),
                     help="output path without suffix (.json and .md are written)")
     ap.add_argument("--figure", help="the rollouts' figure (default: the --out path with .png)")
     ap.add_argument("--export", nargs=2, metavar=("SHAPE", "DIR"),
                     help="only write SHAPE's task file and its 7 demonstration files (in --unit) to DIR")
     args = ap.parse_args(argv)
+    if args.seeds < 1:
+        ap.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.export:
         if args.export[0] not in SHAPES:
             ap.error(f"unknown shape {args.export[0]!r}; known: {', '.join(SHAPES)}")
@@ -325,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     per_unit, tables, summaries = {}, [], {}
     for unit in units:
         t1 = time.perf_counter()
-        results = run(shapes, args.split, unit, args.jobs)
+        results = run(shapes, args.split, unit, args.jobs, tuple(range(args.seeds)))
         rows = [r for res in results for r in res["rows"]]
         means = shape_means(rows)
         per_unit[unit] = (results, rows)
@@ -359,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
                            "cores": os.cpu_count()},
                "command": command, "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-               "wall_seconds": wall, "split": args.split, "shapes": shapes,
+               "wall_seconds": wall, "split": args.split, "shapes": shapes, "seeds": list(range(args.seeds)),
                "choices": {"stride": STRIDE, "region_margin": REGION_MARGIN, "goal_tolerance": GOAL_TOLERANCE,
                            "speed_margin": SPEED_MARGIN, "time_factor": TIME_FACTOR, "curve_points": CURVE_POINTS,
                            "gmr_components": "the BGMM's kept components after pruning"},

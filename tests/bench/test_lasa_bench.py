@@ -96,3 +96,17 @@ def test_one_shape_on_a_one_demonstration_split_gives_a_row_per_method(lasa, mon
     assert "| Line |" in lasa.table(means, "mm")
     lasa.figure({"mm": [res]}, tmp_path / "lasa.png")
     assert (tmp_path / "lasa.png").stat().st_size > 0
+
+
+def test_seeds_repeat_every_fold_paired_by_seed_and_the_first_seed_is_the_one_seed_run(lasa, monkeypatch):
+    monkeypatch.setitem(lasa.SPLITS, "tiny", [((0,), (1,))])
+    one = lasa.run_shape("Line", "tiny", "mm")["rows"]
+    two = lasa.run_shape("Line", "tiny", "mm", seeds=(0, 1))["rows"]
+    assert [(r["seed"], r["method"]) for r in two] == [(s, m) for s in (0, 1) for m in lasa.METHODS]
+    for a, b in zip(one, two[:len(one)]):  # seed 0 of the two-seed run is the one-seed run
+        assert b["dtw"] == pytest.approx(a["dtw"], rel=1e-12) and b["reached"] == a["reached"]
+    gmr = [r["dtw"] for r in two if r["method"] == "gmr"]
+    assert gmr[0] != pytest.approx(gmr[1], rel=1e-9)  # gmr's seed is its random_state
+    means = lasa.shape_means(two)
+    assert means["Line"]["gmr"]["n"] == 2
+    assert means["Line"]["gmr"]["dtw"] == pytest.approx(np.mean(gmr))
