@@ -127,7 +127,8 @@ def _run_key(row: dict) -> tuple:
     """What makes two runs the same: layout, strategy, seed and the settings that change the rows."""
     stabilizer = row.get("stabilizer", "auto")  # rows before the kind's default were "auto"
     return (row["layout"], row["strategy"], row["seed"], row.get("split", "dev"), row.get("evaluator"),
-            stabilizer or "default", row.get("n_components"), json.dumps(row.get("mismatch") or None, sort_keys=True))
+            stabilizer or "default", row.get("n_components"), json.dumps(row.get("mismatch") or None, sort_keys=True),
+            row.get("fit_seeds"))
 
 
 def completed_runs(log: Path, rounds: int) -> dict[tuple, list[dict]]:
@@ -159,6 +160,9 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=1)
     p.add_argument("--evaluator", choices=("model", "mujoco"), default="model")
     p.add_argument("--n-components", type=int, default=None, help="BGMM components (default: the task kind's)")
+    p.add_argument("--fit-seeds", type=int, default=None,
+                   help="BGMM initialisations per refit, the monitor's best kept (default: the task kind's; rows "
+                        "record it when given)")
     p.add_argument("--stabilizer", default=None, metavar="NAME",
                    help="the tracker's covariance in the executed product of experts (planner.loop.STABILIZERS; "
                         "default: the task kind's, rows say 'default')")
@@ -234,6 +238,7 @@ def main(argv=None) -> int:
     jobs = [dict(layout=l, strategy=s, seed=sd, rounds=args.rounds, held_out=args.held_out, batch=args.batch,
                  evaluator=args.evaluator, stabilizer=args.stabilizer, oracle_candidates=args.oracle_candidates,
                  monitor_q=args.monitor_q, n_components=args.n_components, planner_jobs=args.planner_jobs,
+                 **({"fit_seeds": args.fit_seeds} if args.fit_seeds is not None else {}),
                  mismatch=mismatch, split=args.split, **({"task": tables[l]} if l in tables else {}))
             for l in layouts for sd in range(args.first_seed, args.first_seed + args.seeds)
             for s in strategies]

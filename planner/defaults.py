@@ -7,7 +7,7 @@ imports nothing, so that building a command line's parser stays light (no numpy,
 
 from __future__ import annotations
 
-__all__ = ["SEED", "N_QUERIES", "BATCH", "STOP_AT", "MAX_REPRODUCTION_ERROR", "BETA", "PRUNE_DOF", "TOLERANCE"]
+__all__ = ["SEED", "N_QUERIES", "BATCH", "STOP_AT", "MAX_REPRODUCTION_ERROR", "BETA", "PRUNE_DOF", "TOLERANCE", "FIT_SEEDS"]
 
 #: Seeds the BGMM, the planner and the strategy's draws.
 SEED = 0
@@ -22,6 +22,9 @@ STOP_AT = 0.95
 MAX_REPRODUCTION_ERROR = 0.05
 #: Weight β of the region prior in the query problem (the worlds' ``query_problem(beta=...)``).
 BETA = 1.0
+#: BGMM initialisations per refit; the one whose executed policy the monitor predicts best is kept
+#: (``planner.loop.ActiveLearner(fit_seeds=...)``; a task kind's ``defaults["fit_seeds"]`` overrides it).
+FIT_SEEDS = 1
 #: The BGMM's pruning threshold on the Wishart dof (``models.bgmm.BGMMPolicy(prune_dof=...)``).
 PRUNE_DOF = 0.5
 #: How far a recorded state may lie outside the region or inside an obstacle, in units of the task's

@@ -12,19 +12,21 @@ from models.entropy import renyi2
 from models.errors import ActiveBGMMError, InvalidInputError
 from models.poe import ProductOfExperts
 
-from .defaults import BATCH, MAX_REPRODUCTION_ERROR, N_QUERIES, SEED, STOP_AT
+from .defaults import BATCH, FIT_SEEDS, MAX_REPRODUCTION_ERROR, N_QUERIES, SEED, STOP_AT
 from .monitors import Monitors
 from .kinds import STABILIZERS, auto_stabilizer, default_strategy, executed_tracker, kind_strategy_options, kind_tracker
 from .parallel import resolve_jobs
 from .problems import Problem, planner_kwargs
 from .query import QueryPlanner, QueryResult
+from .refit import fit_random_states, refit
+from .resume import Resumable
 from .strategies import STRATEGIES, QueryContext, QueryStrategy, StrategyResult, make_strategy, resolve_strategy
 from .world import RoundRecord, World
 
 __all__ = ["World", "RoundRecord", "ActiveLearner", "STRATEGIES", "STABILIZERS", "default_strategy",
            "auto_stabilizer", "kind_tracker"]
 
-class ActiveLearner(Monitors):
+class ActiveLearner(Monitors, Resumable):
     """Runs rounds of query → demonstration → refit on a :class:`World`.
 
     Every round fits ``q`` (the paper's query problem, also the ``H2(q)``
@@ -63,6 +65,10 @@ class ActiveLearner(Monitors):
             rollouts (its optional ``parallel``) and of the world's start draws (``random_starts``).
         policy_options: passed to :class:`models.bgmm.BGMMPolicy` (e.g. ``prune_dof=0``
             for the paper's all-components predictive).
+        fit_seeds: BGMM initialisations per refit (default ``world.defaults["fit_seeds"]``, else
+            :data:`~planner.defaults.FIT_SEEDS`): each refit fits the BGMM from :func:`fit_random_states`
+            and keeps the fit whose executed policy the monitor predicts best (:meth:`_fit`). Needs a
+            planning model; without one only the first is fitted.
         demonstrations: the initial demonstrations (e.g. recorded ones read from
             files); default: the world's teacher demonstrates from ``world.initial_starts()``.
     """
@@ -89,6 +95,7 @@ class ActiveLearner(Monitors):
         planner_options: dict | None = None,
         policy_options: dict | None = None,
         demonstrations: list | None = None,
+        fit_seeds: int | None = None,
     ):
         if strategy is None:
             strategy = default_strategy(world)
@@ -110,7 +117,9 @@ class ActiveLearner(Monitors):
         n_components = defaults["n_components"] if n_components is None else n_components
         q_components = defaults["q_components"] if q_components is None else q_components
         n_draws = defaults["n_draws"] if n_draws is None else n_draws
-        for key, value in (("n_components", n_components), ("q_components", q_components), ("n_draws", n_draws)):
+        fit_seeds = defaults.get("fit_seeds", FIT_SEEDS) if fit_seeds is None else fit_seeds
+        for key, value in (("n_components", n_components), ("q_components", q_components), ("n_draws", n_draws),
+                           ("fit_seeds", fit_seeds)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise InvalidInputError(f"{key} must be an integer >= 1, got {value!r}")
         self.world = world
@@ -130,6 +139,7 @@ class ActiveLearner(Monitors):
         self.max_reproduction_error = float(max_reproduction_error)
         self.evaluate = world.success_rate if evaluate is None else evaluate
         self.monitor_q = bool(monitor_q)
+        self.fit_seeds = int(fit_seeds)
         self.rng = np.random.default_rng([self.seed, 7])
         self.monitor = None
         if self.model is not None:
@@ -194,22 +204,25 @@ class ActiveLearner(Monitors):
         :func:`~planner.kinds.auto_stabilizer` chooses: the best predicted success from the monitor's
         region-prior starts, ties broken by the reproduction of the demonstrations. The choice sees
         neither the held-out starts nor the simulator; without a planning model ``auto`` is ``calibrated``.
+        With :attr:`fit_seeds` ``> 1`` (and a model): :func:`planner.refit.refit`, the fit of the BGMM
+        seeds :func:`~planner.refit.fit_random_states` whose executed policy the monitor predicts best.
         """
         states, actions = self._data()
-        self.policy.fit(states, actions)
         if self.model is not None:  # what the planning model identifies from the demonstrations (its docstring)
             self.model = self.model.calibrated(self.demonstrations)
-        self._monitor_rate = None  # the monitor of this fit, computed once (here with auto, else on first use)
-        self._reproduction = None  # the fidelity monitor of this fit, computed on first use
-        self._references = None  # the demonstrations it compares with, in the policy's space
+        self._references = None  # the demonstrations the fidelity monitor compares with, in the policy's space
         auto = self.stabilizer == "auto" and self.model is not None
-        choice, self.tracker, rates, reproductions = executed_tracker(
-            self.stabilizer, self._base_tracker, self.world.defaults, states, actions,
-            (self.policy, self._monitor_success, self._reproduction_of, len(self.monitor)) if auto else None)
-        if auto:
-            self._monitor_rate = rates[choice]
-            self._reproduction = reproductions.get(choice)  # measured already (else on first use)
-        self.stabilizer_used = choice
+
+        def choose_tracker(policy):
+            return executed_tracker(self.stabilizer, self._base_tracker, self.world.defaults, states, actions,
+                                    (policy, self._monitor_success, self._reproduction_of, len(self.monitor))
+                                    if auto else None)
+
+        kept = refit(self.policy, fit_random_states(self.seed, self.fit_seeds if self.model is not None else 1),
+                     states, actions, choose_tracker, self._monitor_success)
+        self.stabilizer_used, self.tracker = kept.stabilizer, kept.tracker
+        self._monitor_rate = kept.monitor  # the monitors of this fit (None: computed on first use)
+        self._reproduction = kept.reproduction
 
     @property
     def poe(self) -> ProductOfExperts:
@@ -226,34 +239,6 @@ class ActiveLearner(Monitors):
                                 starts=starts)
         self.results.append(res)
         return res
-
-    def state(self) -> dict:
-        """What a later process needs to continue this learner's sequence of rounds (JSON-serialisable).
-
-        ``rng``: the strategy's random state; ``q``: the last round's ``q`` (the warm
-        start); ``rounds``: rounds planned so far. :meth:`restore` is its inverse.
-        """
-        q = self.results[-1].q if self.results else self.warm_q
-        return {
-            "rng": self.rng.bit_generator.state,
-            "rounds": self.rounds_before + len(self.results),
-            "monitor_trace": list(self.monitor_trace),
-            "q": None if q is None else {"weights": q.weights.tolist(), "means": q.means.tolist(),
-                                         "covariances": q.covariances.tolist()},
-        }
-
-    def restore(self, state: dict) -> ActiveLearner:
-        """Continue from :meth:`state` (before any round of this object); returns self."""
-        from models.mixtures import GaussianMixture
-
-        if self.results:
-            raise InvalidInputError("restore: this learner has already planned a round")
-        self.rng.bit_generator.state = state["rng"]
-        self.rounds_before = int(state["rounds"])
-        self.monitor_trace = [float(v) for v in state.get("monitor_trace", [])]
-        q = state.get("q")
-        self.warm_q = None if q is None else GaussianMixture(q["weights"], q["means"], q["covariances"])
-        return self
 
     def propose(self, k: int) -> tuple[QueryResult | None, StrategyResult]:
         """Plan (when the strategy or the ``H2(q)`` monitor needs it) and ask the strategy for ``k`` ranked queries.

@@ -1,0 +1,87 @@
+"""A refit from several BGMM initialisations keeps the fit the monitor predicts best."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models import BGMMPolicy, ProductOfExperts
+from models.errors import InvalidInputError
+from planner.kinds import executed_tracker
+from planner.loop import ActiveLearner
+from planner.refit import fit_random_states, refit
+from robot.point2d.world import Point2DWorld
+from robot.tasks import load_task
+
+
+def _data(seed=0, n=120):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1, 1, size=(n, 2))
+    return x, -x + 0.1 * rng.normal(size=x.shape)
+
+
+def test_fit_random_states_start_with_the_seed_and_are_distinct_and_repeatable():
+    assert fit_random_states(7, 1) == [7]
+    states = fit_random_states(7, 5)
+    assert states[0] == 7 and len(set(states)) == 5 and states == fit_random_states(7, 5)
+    assert all(0 <= s < 2**32 for s in states)
+    assert fit_random_states(8, 5)[1:] != states[1:]
+
+
+def test_refit_keeps_the_best_monitored_fit_in_the_policy_object_earliest_on_ties():
+    X, U = _data()
+    states = fit_random_states(0, 4)
+    score = dict(zip(states, (0.2, 0.7, 0.5, 0.7)))  # states[1] and states[3] tie: the earlier is kept
+    seen = []
+
+    def choose(policy):
+        seen.append(policy.random_state)
+        return "fixed", "tracker", {"fixed": score[policy.random_state]}, {}
+
+    policy = BGMMPolicy(5, random_state=0)
+    out = refit(policy, states, X, U, choose, monitor=None)
+    assert seen == states
+    assert out.monitor == 0.7 and out.stabilizer == "fixed" and policy.random_state == states[1]
+    fresh = BGMMPolicy(5, random_state=states[1]).fit(X, U)  # the kept fit is that seed's fit exactly
+    grid = np.random.default_rng(1).uniform(-1, 1, size=(50, 2))
+    np.testing.assert_allclose(policy.predict(grid), fresh.predict(grid), rtol=0, atol=1e-12)
+
+
+def test_refit_measures_the_monitor_itself_when_the_tracker_choice_did_not():
+    X, U = _data()
+    states = fit_random_states(3, 3)
+    calls = []
+
+    def monitor(poe):
+        assert isinstance(poe, ProductOfExperts)
+        calls.append(poe.policy.random_state)
+        return {states[0]: 0.1, states[1]: 0.3, states[2]: 0.9}[poe.policy.random_state]
+
+    from models.poe import LinearTracker
+
+    tracker = LinearTracker(np.zeros(2), 0.1)
+    policy = BGMMPolicy(5, random_state=3)
+    out = refit(policy, states, X, U, lambda p: ("fixed", tracker, {}, {}), monitor)
+    assert calls == states and out.monitor == 0.9 and policy.random_state == states[2]
+    single = refit(BGMMPolicy(5, random_state=3), [3], X, U, lambda p: ("fixed", tracker, {}, {}), monitor)
+    assert single.monitor is None and calls == states  # one fit: nothing to choose, no monitor run
+
+
+def test_the_learner_keeps_the_seed_whose_executed_policy_the_monitor_predicts_best():
+    task = load_task("reach2d_maze")
+    learner = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, fit_seeds=3, monitor_starts=60,
+                            evaluate=lambda p: 0.0)
+    states, actions = learner._data()
+    rates = {}
+    for r in fit_random_states(0, 3):  # brute force: each seed's fit and its own auto tracker choice
+        policy = BGMMPolicy(learner.policy.n_components, random_state=r).fit(states, actions)
+        name, tracker, _, _ = executed_tracker("auto", learner._base_tracker, learner.world.defaults, states, actions,
+                                               (policy, learner._monitor_success, learner._reproduction_of,
+                                                len(learner.monitor)))
+        rates[r] = (learner._monitor_success(ProductOfExperts(policy, tracker)), name)
+    best = max(rates, key=lambda r: (rates[r][0], -list(rates).index(r)))
+    assert learner.policy.random_state == best
+    assert learner.predicted_success() == rates[best][0] and learner.stabilizer_used == rates[best][1]
+    assert learner.predicted_success() == max(v[0] for v in rates.values())
+    with pytest.raises(InvalidInputError, match="fit_seeds"):
+        ActiveLearner(Point2DWorld(task), strategy="random", fit_seeds=0)
