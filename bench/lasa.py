@@ -120,13 +120,13 @@ class Fitted:
     fit_seconds: float
 
 
-def fit(task_path: Path, demo_files: list[Path], folder: Path, seed: int = 0) -> Fitted:
+def fit(task_path: Path, demo_files: list[Path], folder: Path, seed: int = 0, fit_seeds: int | None = None) -> Fitted:
     """The tool's user path: a session in ``folder`` (new or empty) on the task file and the demonstrations,
-    with the session setting ``seed`` (the BGMM's)."""
+    with the session settings ``seed`` (the BGMM's) and ``fit_seeds``."""
     from robot.session import Session, SessionSettings
 
     t0 = time.perf_counter()
-    session = Session.create(folder, task_path, demos=demo_files, settings=SessionSettings(seed=seed))
+    session = Session.create(folder, task_path, demos=demo_files, settings=SessionSettings(seed=seed, fit_seeds=fit_seeds))
     learner = session.learner(jobs=1)
     return Fitted(learner, int(learner.policy.predictive_.n_components), time.perf_counter() - t0)
 
@@ -248,7 +248,8 @@ def metrics(path_mm: np.ndarray, demo_mm: np.ndarray, tol_mm: float) -> dict:
 # ============================================================================ one shape
 
 
-def run_shape(name: str, split: str = "alt", unit: str = "mm", seeds: tuple[int, ...] = (0,)) -> dict:
+def run_shape(name: str, split: str = "alt", unit: str = "mm", seeds: tuple[int, ...] = (0,),
+              fit_seeds: int | None = None) -> dict:
     """Every fold of ``split`` on one shape, once per seed (ours: the session's ``seed``; gmr: its
     ``random_state``): ``{"rows": [...], "paths": [...]}`` (paths in mm, for the figure: the first seed's)."""
     from threadpoolctl import threadpool_limits
@@ -256,13 +257,13 @@ def run_shape(name: str, split: str = "alt", unit: str = "mm", seeds: tuple[int,
     rows, paths = [], []
     with threadpool_limits(limits=1, user_api="blas"):  # tiny matrices: BLAS threads only add contention
         for seed in seeds:
-            res = _run_shape(name, split, unit, int(seed))
+            res = _run_shape(name, split, unit, int(seed), fit_seeds)
             rows += res["rows"]
             paths += res["paths"] if seed == seeds[0] else []
     return {"rows": rows, "paths": paths, "train_plot": res["train_plot"]}
 
 
-def _run_shape(name: str, split: str, unit: str, seed: int) -> dict:
+def _run_shape(name: str, split: str, unit: str, seed: int, fit_seeds: int | None = None) -> dict:
     shape = load_shape(name)
     f = UNITS[unit]
     rows, paths = [], []
@@ -277,7 +278,7 @@ def _run_shape(name: str, split: str, unit: str, seed: int) -> dict:
             for i, (x, u) in zip(train, pairs):
                 files.append(tmp / f"demo{i}.npz")
                 np.savez(files[-1], states=x * f, actions=u * f)
-            fitted = fit(task_path, files, tmp / "session", seed)
+            fitted = fit(task_path, files, tmp / "session", seed, fit_seeds)
         gmr_velocity, gmr_seconds = fit_gmr(pairs, fitted.n_components, f, seed=seed)
         runs = {"executed": (lambda s: rollout_executed(fitted, s), fitted.fit_seconds),
                 "bgmm": (lambda s: euler_path(bgmm_velocity(fitted), s, task_mm, f), fitted.fit_seconds),
@@ -300,10 +301,11 @@ def _run_shape(name: str, split: str, unit: str, seed: int) -> dict:
 # ============================================================================ main
 
 
-def run(shapes: list[str], split: str, unit: str, jobs: int, seeds: tuple[int, ...] = (0,)) -> list[dict]:
+def run(shapes: list[str], split: str, unit: str, jobs: int, seeds: tuple[int, ...] = (0,),
+        fit_seeds: int | None = None) -> list[dict]:
     from planner.parallel import fork_map
 
-    return fork_map(lambda s: run_shape(s, split, unit, seeds), shapes, jobs, what="LASA shapes")
+    return fork_map(lambda s: run_shape(s, split, unit, seeds, fit_seeds), shapes, jobs, what="LASA shapes")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -317,6 +319,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=1,
                     help="runs per shape with seeds 0 .. N-1 (ours: the BGMM's; gmr: its k-means++ start); "
                          "the table's numbers are means over them")
+    ap.add_argument("--fit-seeds", type=int, default=None,
+                    help="the sessions' fit_seeds setting (BGMM initialisations per fit; default: the kind's)")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "lasa"),
                     help="output path without suffix (.json and .md are written)")
     ap.add_argument("--figure", help="the rollouts' figure (default: the --out path with .png)")
@@ -343,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     per_unit, tables, summaries = {}, [], {}
     for unit in units:
         t1 = time.perf_counter()
-        results = run(shapes, args.split, unit, args.jobs, tuple(range(args.seeds)))
+        results = run(shapes, args.split, unit, args.jobs, tuple(range(args.seeds)), args.fit_seeds)
         rows = [r for res in results for r in res["rows"]]
         means = shape_means(rows)
         per_unit[unit] = (results, rows)
@@ -377,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
                            "cores": os.cpu_count()},
                "command": command, "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-               "wall_seconds": wall, "split": args.split, "shapes": shapes, "seeds": list(range(args.seeds)),
+               "wall_seconds": wall, "split": args.split, "shapes": shapes, "seeds": list(range(args.seeds)), "fit_seeds": args.fit_seeds,
                "choices": {"stride": STRIDE, "region_margin": REGION_MARGIN, "goal_tolerance": GOAL_TOLERANCE,
                            "speed_margin": SPEED_MARGIN, "time_factor": TIME_FACTOR, "curve_points": CURVE_POINTS,
                            "gmr_components": "the BGMM's kept components after pruning"},

@@ -92,6 +92,8 @@ class SessionSettings:
         prune_dof: the BGMM's pruning threshold, in ``[0, 1e6]``.
         tolerance: how far a recorded state may lie outside the region or inside an obstacle, in units of
             the task's length unit (a 2D task's: half the region's largest side), ``[0, 1e3]``.
+        fit_seeds: BGMM initialisations per refit, the one the monitor predicts best kept, 1..20
+            (``None``: the task kind's, :data:`planner.defaults.FIT_SEEDS` unless the kind sets one).
     """
 
     seed: int = _int(defaults.SEED, 0, MAX_SEED, "seeds the BGMM, the planner and the strategy's draws")
@@ -118,6 +120,8 @@ class SessionSettings:
     tolerance: float = _float(defaults.TOLERANCE, 0.0, 1e3,
                               "how far a recorded state may lie outside the region or inside an obstacle, in "
                               "units of the task's length unit (a 2D task's: half the region's largest side)")
+    fit_seeds: int | None = _int(None, 1, 20, "BGMM initialisations per refit; the fit whose executed policy the "
+                                 "planning model predicts to succeed most often is kept")
 
     def __post_init__(self) -> None:
         from planner.kinds import STABILIZERS
@@ -179,6 +183,7 @@ class SessionSettings:
             planner_options={"n_jobs": jobs},
             policy_options={"prune_dof": self.prune_dof},
             demonstrations=demonstrations,
+            fit_seeds=self.fit_seeds,
         )
 
 
