@@ -329,6 +329,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error(f"--seeds must be >= 1, got {args.seeds}")
+    from models.errors import InvalidInputError
+    from robot.session import SessionSettings
+
+    try:  # the sessions' own check of the setting, before any shape runs
+        SessionSettings(fit_seeds=args.fit_seeds)
+    except InvalidInputError as exc:
+        ap.error(f"--fit-seeds: {exc}")
     if args.export:
         if args.export[0] not in SHAPES:
             ap.error(f"unknown shape {args.export[0]!r}; known: {', '.join(SHAPES)}")

@@ -216,8 +216,9 @@ def main(argv=None) -> int:
         if parse_spec(s)[0] not in KNOWN and s != "oracle":
             p.error(f"unknown strategy {s!r}; known: {', '.join(sorted(KNOWN))}, oracle")
     if (args.seeds < 1 or args.first_seed < 0 or args.rounds < 0 or args.held_out < 2
-            or (args.jobs is not None and args.jobs < 1) or args.planner_jobs < 1):
-        p.error("--seeds, --jobs, --planner-jobs >= 1, --first-seed, --rounds >= 0, --held-out >= 2")
+            or (args.jobs is not None and args.jobs < 1) or args.planner_jobs < 1
+            or (args.fit_seeds is not None and args.fit_seeds < 1)):
+        p.error("--seeds, --jobs, --planner-jobs, --fit-seeds >= 1, --first-seed, --rounds >= 0, --held-out >= 2")
     from models.errors import ActiveBGMMError
 
     root = args.worker_root or ROOT

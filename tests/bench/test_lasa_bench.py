@@ -110,3 +110,13 @@ def test_seeds_repeat_every_fold_paired_by_seed_and_the_first_seed_is_the_one_se
     means = lasa.shape_means(two)
     assert means["Line"]["gmr"]["n"] == 2
     assert means["Line"]["gmr"]["dtw"] == pytest.approx(np.mean(gmr))
+
+
+@pytest.mark.parametrize("flags, message", [(["--seeds", "0"], "--seeds must be >= 1"),
+                                            (["--fit-seeds", "0"], "--fit-seeds: fit_seeds must be in [1, 20], got 0")])
+def test_bad_seed_counts_are_refused_before_any_shape_runs(lasa, tmp_path, capsys, flags, message):
+    out = tmp_path / "lasa"
+    with pytest.raises(SystemExit) as exc:
+        lasa.main(["--shapes", "Line", "--out", str(out), *flags])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+    assert not out.with_suffix(".json").exists()

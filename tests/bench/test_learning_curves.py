@@ -75,7 +75,7 @@ def test_paired_difference_and_reach():
     assert lc.parse_spec("coverage@radius=0.2;n_candidates=50") == ("coverage", {"radius": 0.2, "n_candidates": 50})
 
 
-@pytest.mark.parametrize("flags", [["--first-seed", "-1"], ["--seeds", "0"]])
+@pytest.mark.parametrize("flags", [["--first-seed", "-1"], ["--seeds", "0"], ["--fit-seeds", "0"]])
 def test_bad_seed_ranges_are_refused_before_anything_runs(tmp_path, capsys, flags):
     out = tmp_path / "lc"
     with pytest.raises(SystemExit) as exc:

@@ -95,6 +95,8 @@ def test_every_field_has_a_help_text_and_a_check():
     ("beta", "1", "beta must be a number, got '1'"),
     ("stabilizer", "loose", "stabilizer must be one of auto, calibrated"),
     ("strategy", "bogus", "unknown strategy 'bogus'"),
+    ("fit_seeds", 0, "fit_seeds must be in [1, 20], got 0"),
+    ("fit_seeds", 21, "fit_seeds must be in [1, 20], got 21"),
 ])
 def test_each_field_is_range_checked(field, value, message):
     with pytest.raises(InvalidInputError, match=message.replace("(", r"\(").replace(")", r"\)")
