@@ -59,11 +59,9 @@ machine, command, date, per-shape means, the targets), ``bench/results/lasa.md``
 and ``bench/results/lasa.png`` (rollouts over the demonstrations). ``--compare-units`` runs the
 benchmark with the task written in mm and in m and diffs the two tables.
 
-``--seeds N`` repeats every fold with seeds 0 .. N-1: the session's ``seed`` (the BGMM's initialisation)
-for ours and gmr's ``random_state`` (its k-means++ start), paired by seed; every number of the table
-is then the mean over the seeds' rollouts. Both fits move with the seed (gmr's DTW on one shape by a
-factor of several), so the per-shape comparison of one seed says as much about the two starts as
-about the two methods.
+``--seeds N`` repeats every fold with seeds 0 .. N-1, paired (ours: the session's BGMM ``seed``; gmr: its
+``random_state``), and the table's numbers are means over them: both fits move with the seed (gmr's DTW
+on one shape by a factor of several), so one seed's per-shape comparison is partly one of two starts.
 
 Run: ``python bench/lasa.py [--quick | --shapes Angle,Sshape] [--split alt|loo] [--unit mm|m]
 [--seeds N] [--compare-units] [--jobs 2] [--out bench/results/lasa] [--figure docs/figures/lasa_rollouts.png]``.
@@ -94,7 +92,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # its metrics and report, when loaded by path
 
 from lasa_baselines import Path2D, euler_path, fit_gmr  # noqa: E402,F401
-from lasa_metrics import CURVE_POINTS, closest_point_error, dtw_distance, swept_area  # noqa: E402,F401
+from lasa_metrics import CURVE_POINTS, closest_point_error, dtw_distance, rollout_metrics, swept_area  # noqa: E402,F401
 from lasa_report import OURS, compare, figure, shape_means, table, targets  # noqa: E402,F401
 
 __all__ = ["Fitted", "fit", "rollout_executed", "bgmm_velocity", "SHAPES", "QUICK_SHAPES", "load_shape",
@@ -236,15 +234,6 @@ def training_pairs(shape: Shape, train: tuple[int, ...]) -> list[tuple[np.ndarra
     return [(shape.pos[i][::STRIDE], shape.vel[i][::STRIDE]) for i in train]
 
 
-# ============================================================================ metrics
-
-
-def metrics(path_mm: np.ndarray, demo_mm: np.ndarray, tol_mm: float) -> dict:
-    final = float(np.linalg.norm(path_mm[-1]))
-    return {"dtw": dtw_distance(path_mm, demo_mm[::STRIDE]), "closest": closest_point_error(path_mm, demo_mm),
-            "swept_area": swept_area(path_mm, demo_mm), "final": final, "reached": bool(final <= tol_mm)}
-
-
 # ============================================================================ one shape
 
 
@@ -293,7 +282,7 @@ def _run_shape(name: str, split: str, unit: str, seed: int, fit_seeds: int | Non
                 rows.append({"shape": name, "unit": unit, "split": split, "fold": fold, "method": method,
                              "test_demo": j, "train_demos": list(train), "seed": seed, "n_components": fitted.n_components,
                              "steps": len(states_mm) - 1, "reason": path.reason, "fit_s": fit_s,
-                             "rollout_s": seconds, **metrics(states_mm, demo, task_mm["tolerance"])})
+                             "rollout_s": seconds, **rollout_metrics(states_mm, demo, task_mm["tolerance"], STRIDE)})
                 paths.append({"method": method, "test_demo": j, "fold": fold, "states": states_mm})
     return {"rows": rows, "paths": paths, "train_plot": [p for p in shape.pos]}
 

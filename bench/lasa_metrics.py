@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["CURVE_POINTS", "closest_point_error", "dtw_distance", "resample_arclength", "resample_time", "swept_area"]
+__all__ = ["CURVE_POINTS", "closest_point_error", "dtw_distance", "resample_arclength", "resample_time", "rollout_metrics",
+           "swept_area"]
 
 #: Points of the resampled curves of the closest-point error and the swept area.
 CURVE_POINTS = 200
@@ -71,3 +72,12 @@ def swept_area(a: np.ndarray, b: np.ndarray) -> float:
     x, y = quad[..., 0], quad[..., 1]
     area = 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1))
     return float(area.sum())
+
+
+def rollout_metrics(path_mm: np.ndarray, demo_mm: np.ndarray, tol_mm: float, stride: int) -> dict:
+    """A rollout's metrics against a demonstration (both in mm): the DTW distance to the demonstration
+    subsampled by ``stride`` (the rollout's time resolution), the closest-point error, the swept area, the
+    final distance to the goal (LASA's origin) and whether it is within ``tol_mm``."""
+    final = float(np.linalg.norm(path_mm[-1]))
+    return {"dtw": dtw_distance(path_mm, demo_mm[::stride]), "closest": closest_point_error(path_mm, demo_mm),
+            "swept_area": swept_area(path_mm, demo_mm), "final": final, "reached": bool(final <= tol_mm)}
