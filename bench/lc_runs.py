@@ -24,6 +24,13 @@ HELD_OUT_SEED, VALIDATION_SEED, TEST_SEED = 1000, 2000, 3000
 SPLITS = {"dev": HELD_OUT_SEED, "test": TEST_SEED}
 
 
+def panda_test_seed(dev_seed: int) -> int:
+    """The Panda's ``test`` held-out seed: derived from the task file's own (``dev``) one and
+    :data:`TEST_SEED` by ``numpy.random.SeedSequence``, so the test starts are other draws of the
+    task's held-out rule (same count, same region, same teacher check) and differ from the dev ones."""
+    return int(np.random.SeedSequence([int(dev_seed), TEST_SEED]).generate_state(1)[0])
+
+
 def expand_layouts(spec: str) -> list[str]:
     """``--layouts``'s names: ``"reach2d,gen:0-2,gen7"`` -> ``["reach2d", "gen0", "gen1", "gen2", "gen7"]``.
 
@@ -160,14 +167,15 @@ def iter_rounds(job: dict) -> Iterator[dict]:
         from robot.point2d.task import SimulatorConfig
 
         task = dataclasses.replace(task, simulator=SimulatorConfig(**job["mismatch"]))
+    if task.kind != "point2d" and split != "dev":  # the Panda: other draws of its own held-out rule
+        import dataclasses
+
+        task = dataclasses.replace(task, held_out_seed=panda_test_seed(task.held_out_seed))
     world = make_world(task, seed=job["seed"])
     if task.kind == "point2d":
         starts = held_out(world.task, job["held_out"], SPLITS[split])  # the world's units
         evaluate = evaluator(world.task, starts, job["evaluator"])
-    else:  # the Panda: its own held-out starts (task file), MuJoCo rollouts
-        if split != "dev":
-            raise ValueError(f"--split {split}: the Panda's held-out starts are its task file's ([held_out]); "
-                             f"the split applies to the 2D layouts")
+    else:  # the Panda: its own held-out starts (task file, or their test draws), MuJoCo rollouts
         starts = np.asarray(world.held_out_starts())
 
         def evaluate(policy):

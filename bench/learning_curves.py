@@ -26,7 +26,9 @@ seed, disjoint from the held-out ones). No strategy of the tool does this.
 
 On the Panda held-out success is judged by the world's own MuJoCo rollouts from
 the task's held-out starts (``[held_out]`` in the task file; ``--held-out`` and
-``--evaluator`` then do not apply), and the oracle is not available.
+``--evaluator`` then do not apply), and the oracle is not available. Its ``dev`` starts are the
+task file's; ``test`` draws as many by the same rule from a seed derived from the file's and
+``TEST_SEED`` (``lc_runs.panda_test_seed``).
 
 Held-out success on the 2D layouts is judged by the planning model (``--evaluator model``, the
 point dynamics and rectangles in closed form; ``tests/robot/point2d/test_planning_model.py``
@@ -77,7 +79,8 @@ for _path in (ROOT, ROOT / "bench"):
 
 from sweep_backends import BACKENDS, RoundFinished, RunFailed, SweepBackend, make_backend  # noqa: E402
 from lc_runs import (HELD_OUT_SEED, LAYOUTS, SPLITS, STRATEGIES, TEST_SEED, VALIDATION_SEED, evaluator,  # noqa: E402,F401
-                     expand_layouts, generated_seed, held_out, iter_rounds, load_layout, parse_mismatch, parse_spec, run_one)
+                     expand_layouts, generated_seed, held_out, iter_rounds, load_layout, panda_test_seed, parse_mismatch,
+                     parse_spec, run_one)
 from lc_summary import figure, first_reaching, paired, splits_of, summarise  # noqa: E402,F401
 
 #: The environment of every run's process on any backend (the same as this one's).

@@ -50,6 +50,7 @@ from ..terms.information_density import InformationDensity
 from ..terms.mapped import MappedTerm
 from ..terms.novelty import Novelty
 from ._options import check_bool, check_float, check_int
+from ._reach import reach_in
 from ._select import spread_order
 from .base import QueryContext, StrategyResult
 from .coverage import farthest_first
@@ -105,15 +106,17 @@ class PlannedStrategy(VisitsStrategy):
                 terms.append(t)
                 continue
             replaced += 1
-            new = [FailureVisitDensity(inner.input_dim, self.reach, self.max_centres, self.floor)]
+            reach = reach_in(self.reach, inner.input_dim)
+            new = [FailureVisitDensity(inner.input_dim, reach, self.max_centres, self.floor)]
             if self.novelty:
-                new.append(Novelty(inner.input_dim, 0.5 * self.reach, self.max_states))
+                new.append(Novelty(inner.input_dim, 0.5 * reach, self.max_states))
             terms.extend(n if features is None else MappedTerm(n, features, name=n.name) for n in new)
         if replaced != 1:
             raise InvalidInputError(f"strategy {self.name!r} replaces one information-density term of the query "
                                     f"problem; this one has {replaced}")
         if self.own_failure:
-            terms.append(FailureShare(len(problem.low), self.reach, self.n_candidates, self.floor))
+            terms.append(FailureShare(len(problem.low), reach_in(self.reach, len(problem.low)), self.n_candidates,
+                                      self.floor))
         return dataclasses.replace(problem, terms=tuple(terms))
 
     @staticmethod

@@ -14,7 +14,12 @@ number of failing paths that come within ``reach`` of it,
 (its own path included, so every failure scores at least 1), with :math:`s`
 the region's extent when the state is the start (2D), else the extent of the
 candidates' first states (the Panda's task-space states are cup poses, its
-starts joint configurations). A demonstration from a start teaches the way
+starts joint configurations). The option ``reach`` is stated for a 2-D state;
+in :math:`d` dimensions :math:`r` is the radius whose ball covers the same
+fraction of the scaled region (:func:`~planner.strategies._reach.reach_in`:
+0.2 in the Panda's 4-D cup poses for the default 0.05), without which the
+count is 1 for almost every candidate of a 4-D pool and the score is the
+novelty factor alone, the failure farthest from the demonstrations. A demonstration from a start teaches the way
 from there to the goal, so it repairs every failing rollout that passes
 through its neighbourhood: the states the executed policy actually visits on
 its way to a failure, weighted by how many failures visit them (the idea
@@ -54,6 +59,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ._options import check_bool, check_float
+from ._reach import reach_in
 from ._select import SpreadRolloutStrategy
 from .base import QueryContext, StrategyResult
 from .coverage import farthest_first
@@ -66,7 +72,8 @@ class VisitsStrategy(SpreadRolloutStrategy):
 
     Args:
         reach: how near a path must come to a candidate's state to count, in units of the
-            extent ``s`` (module docstring).
+            extent ``s``, for a 2-D state; a ``d``-D state uses :func:`~planner.strategies._reach.reach_in`,
+            the radius that covers the same fraction of the scaled region (module docstring).
         novelty: multiply the count by the distance to the nearest demonstrated state.
         n_candidates: region-prior candidates rolled out per round (500: the module docstring).
         fallbacks, radius: as :class:`~planner.strategies._select.SpreadRolloutStrategy`.
@@ -101,7 +108,7 @@ class VisitsStrategy(SpreadRolloutStrategy):
         tree = cKDTree(np.concatenate(trails))
         firsts = np.array([p[0] for p in trails])
         score = np.zeros(len(C))
-        for n, hits in enumerate(tree.query_ball_point(firsts, self.reach)):
+        for n, hits in enumerate(tree.query_ball_point(firsts, reach_in(self.reach, firsts.shape[1]))):
             score[F[n]] = len(np.unique(owner[hits]))
         demonstrated = np.asarray(context.demonstrated, dtype=float)
         if self.novelty and demonstrated.ndim == 2 and len(demonstrated) and demonstrated.shape[1] == firsts.shape[1]:

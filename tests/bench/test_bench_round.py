@@ -31,3 +31,4 @@ def test_round_bench_prints_every_stage_and_the_same_queries(capsys):
 def test_round_bench_refuses_unknown_settings():
     with pytest.raises(SystemExit, match="unknown setting"):
         _bench().parse_setting("cores=2")
+    assert _bench().parse_setting("jobs=2;fit_seeds=3") == {"jobs": 2, "stabilizer": None, "fit_seeds": 3}

@@ -135,6 +135,15 @@ def test_the_splits_draw_disjoint_held_out_starts_and_old_rows_are_dev(tmp_path)
     assert set(lc.summarise([old], file=open(tmp_path / "t.txt", "w"))) == {"reach2d"}
 
 
+def test_the_panda_test_split_is_another_draw_of_the_task_s_own_held_out_rule():
+    from robot.tasks import load_task
+
+    dev = load_task("panda_wide").held_out_seed
+    test = lc.panda_test_seed(dev)
+    assert test == lc.panda_test_seed(dev) and test != dev  # deterministic, not the dev draws
+    assert len({lc.panda_test_seed(s) for s in range(50)}) == 50  # a task's own seed keeps its test seed apart
+
+
 def test_generated_layouts_are_named_by_their_seed():
     assert lc.expand_layouts("reach2d,gen:0-2,gen7,gen:4") == ["reach2d", "gen0", "gen1", "gen2", "gen7", "gen4"]
     assert [lc.generated_seed(n) for n in ("gen3", "gen03", "generic", "reach2d")] == [3, None, None, None]

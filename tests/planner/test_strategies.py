@@ -259,6 +259,50 @@ def test_visits_counts_the_failing_paths_through_each_failure_by_brute_force():
     assert res.scores[0] > 1 and tuple(res.queries[0]) == (1.0, 0.0)
 
 
+def test_reach_in_covers_the_2d_fraction_of_the_unit_cube_by_monte_carlo():
+    from planner.strategies._reach import reach_in
+
+    assert reach_in(0.05, 2) == 0.05 and reach_in(0.0, 4) == 0.0
+    rng = np.random.default_rng(0)
+    want = np.pi * 0.05 ** 2  # the disc's share of the unit square
+    n = 400_000
+    for d in (1, 3, 4, 7):
+        r = reach_in(0.05, d)
+        assert r < 0.5  # the ball lies inside the cube around its centre
+        inside = np.mean(np.linalg.norm(rng.random((n, d)) - 0.5, axis=1) <= r)
+        assert abs(inside - want) < 5 * np.sqrt(want * (1 - want) / n), d
+    with pytest.raises(ValueError, match="dimension"):
+        reach_in(0.05, 0)
+
+
+def test_visits_counts_paths_within_the_dimension_s_reach_in_a_4d_state_by_brute_force():
+    from types import SimpleNamespace
+
+    from planner.strategies._reach import reach_in
+
+    rng = np.random.default_rng(1)
+    C = rng.random((60, 4))
+    sink = np.array([1.0, 0.5, 0.5, 0.5])
+    fails = lambda x: x[0] > 0.3  # noqa: E731
+    s = np.linspace(0.0, 1.0, 41)[:, None]
+
+    class Lines4:
+        def simulate(self, policy, starts, *, record=False):
+            return SimpleNamespace(success=~np.array([fails(x) for x in starts]),
+                                   paths=[(1 - s) * x + s * sink for x in starts])
+
+    ctx = QueryContext(policy=None, rollout_policy=None, low=np.zeros(4), high=np.ones(4),
+                       sample=lambda n: C[:n], model=Lines4(), demonstrated=np.zeros((0, 4)))
+    res = make_strategy("visits", radius=0.0, fallbacks=len(C), novelty=False).query(ctx, k=1)
+    r = reach_in(0.05, 4)
+    F = [x for x in C if fails(x)]
+    paths = [(1 - s) * x + s * sink for x in F]
+    for x, score in zip(res.queries, res.scores):
+        want = sum(np.min(np.linalg.norm(p - x, axis=1)) <= r for p in paths) if fails(x) else 0
+        assert score == want
+    assert res.scores.max() > 2  # at the 2-D reach (0.05) nearly every count would be the path's own 1
+
+
 def test_visits_without_a_failure_falls_back_and_checks_its_option():
     from dataclasses import replace
 
