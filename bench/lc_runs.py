@@ -186,7 +186,7 @@ def iter_rounds(job: dict) -> Iterator[dict]:
                             strategy_options=options,
                             evaluate=evaluate, monitor_q=job["monitor_q"], batch=job["batch"],
                             stabilizer=job.get("stabilizer"), n_components=job.get("n_components"),
-                            fit_seeds=job.get("fit_seeds"),
+                            fit_seeds=job.get("fit_seeds"), fit_warm=job.get("fit_warm"),
                             planner_options={"n_jobs": job.get("planner_jobs", 1)})
     oracle = None
     if name == "oracle":
@@ -196,7 +196,8 @@ def iter_rounds(job: dict) -> Iterator[dict]:
             "evaluator": job["evaluator"],
             "stabilizer": job.get("stabilizer") or "default", "n_components": job.get("n_components"),
             **({"mismatch": job["mismatch"]} if job.get("mismatch") else {}),
-            **({"fit_seeds": job["fit_seeds"]} if job.get("fit_seeds") is not None else {}),
+            "fit_seeds": learner.fit_seeds,  # the effective one (rows before the field: 1)
+            **({"fit_warm": True} if job.get("fit_warm") else {}),
             "held_out_sha": hashlib.sha256(starts.tobytes()).hexdigest()[:16],
             "initial_sha": hashlib.sha256(np.concatenate([d.states for d in learner.demonstrations]).tobytes()).hexdigest()[:16]}
     t0 = time.perf_counter()

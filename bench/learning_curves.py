@@ -131,7 +131,7 @@ def _run_key(row: dict) -> tuple:
     stabilizer = row.get("stabilizer", "auto")  # rows before the kind's default were "auto"
     return (row["layout"], row["strategy"], row["seed"], row.get("split", "dev"), row.get("evaluator"),
             stabilizer or "default", row.get("n_components"), json.dumps(row.get("mismatch") or None, sort_keys=True),
-            row.get("fit_seeds"))
+            row.get("fit_seeds", 1), bool(row.get("fit_warm", False)))  # rows before the fields: 1 fit, no warm
 
 
 def completed_runs(log: Path, rounds: int) -> dict[tuple, list[dict]]:
@@ -163,9 +163,11 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=1)
     p.add_argument("--evaluator", choices=("model", "mujoco"), default="model")
     p.add_argument("--n-components", type=int, default=None, help="BGMM components (default: the task kind's)")
+    p.add_argument("--fit-warm", action="store_true",
+                   help="each refit also tries a fit warm-started from the last kept one (rows record fit_warm)")
     p.add_argument("--fit-seeds", type=int, default=None,
-                   help="BGMM initialisations per refit, the monitor's best kept (default: the task kind's; rows "
-                        "record it when given)")
+                   help="BGMM initialisations per refit, the monitor's best kept (default: the task kind's; every "
+                        "row records the one used)")
     p.add_argument("--stabilizer", default=None, metavar="NAME",
                    help="the tracker's covariance in the executed product of experts (planner.loop.STABILIZERS; "
                         "default: the task kind's, rows say 'default')")
@@ -243,6 +245,7 @@ def main(argv=None) -> int:
                  evaluator=args.evaluator, stabilizer=args.stabilizer, oracle_candidates=args.oracle_candidates,
                  monitor_q=args.monitor_q, n_components=args.n_components, planner_jobs=args.planner_jobs,
                  **({"fit_seeds": args.fit_seeds} if args.fit_seeds is not None else {}),
+                 **({"fit_warm": True} if args.fit_warm else {}),
                  mismatch=mismatch, split=args.split, **({"task": tables[l]} if l in tables else {}))
             for l in layouts for sd in range(args.first_seed, args.first_seed + args.seeds)
             for s in strategies]

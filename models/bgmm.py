@@ -13,6 +13,7 @@ mixture of multivariate t's (Bishop, PRML eq. 10.81)::
 
 from __future__ import annotations
 
+import copy
 import inspect
 import warnings
 
@@ -122,14 +123,29 @@ class BGMMPolicy:
         return f"BGMMPolicy(n_components={self.n_components}{fitted})"
 
     # -- fitting ------------------------------------------------------------------
-    def fit(self, states, actions) -> "BGMMPolicy":
-        """Fit on states ``(N, Dx)`` and actions ``(N, Du)``; returns ``self``."""
+    def fit(self, states, actions, init: "BGMMPolicy | None" = None) -> "BGMMPolicy":
+        """Fit on states ``(N, Dx)`` and actions ``(N, Du)``; returns ``self``.
+
+        Args:
+            init: a fitted :class:`BGMMPolicy` with the same ``n_components`` and state and action
+                dimensions whose variational posterior starts the EM iterations (scikit-learn's
+                ``warm_start``), instead of k-means from ``random_state``: a refit on data that grew
+                by one demonstration then starts from the last fit's partition (docs/math.md §10).
+                The priors are the new data's, as in a fit from scratch.
+        """
         X = as_2d(states, "states")
         U = as_2d(actions, "actions")
         if X.shape[0] != U.shape[0]:
             raise InvalidInputError(
                 f"states and actions must have the same number of rows, got {X.shape[0]} and {U.shape[0]}"
             )
+        if init is not None:
+            if not isinstance(init, BGMMPolicy) or not hasattr(init, "bgmm_"):
+                raise InvalidInputError(f"init must be a fitted BGMMPolicy, got {init!r}")
+            if (init.n_components, init.n_states_, init.n_actions_) != (self.n_components, X.shape[1], U.shape[1]):
+                raise InvalidInputError(
+                    f"init has {init.n_components} components on {init.n_states_} states and {init.n_actions_} "
+                    f"actions; this fit has {self.n_components} on {X.shape[1]} and {U.shape[1]}")
         if not isinstance(self.n_components, (int, np.integer)) or self.n_components < 1:
             raise InvalidInputError(f"n_components must be a positive integer, got {self.n_components!r}")
         data = np.hstack([X, U])
@@ -143,7 +159,7 @@ class BGMMPolicy:
         covariance_prior = self.covariance_prior
         for attempt in range(_REG_RETRIES + 1):
             try:
-                bgmm = self._fit_sklearn(data, dof_prior, reg, covariance_prior)
+                bgmm = self._fit_sklearn(data, dof_prior, reg, covariance_prior, init)
                 break
             except ValueError as exc:  # sklearn: "some components have ill-defined empirical covariance"
                 if "ill-defined empirical covariance" not in str(exc):
@@ -168,7 +184,7 @@ class BGMMPolicy:
         return self
 
     def _fit_sklearn(self, data: np.ndarray, dof_prior: float, reg_covar: float,
-                     covariance_prior) -> BayesianGaussianMixture:
+                     covariance_prior, init: "BGMMPolicy | None" = None) -> BayesianGaussianMixture:
         bgmm = BayesianGaussianMixture(
             n_components=self.n_components,
             covariance_type="full",
@@ -185,6 +201,11 @@ class BGMMPolicy:
             init_params=self.init_params,
             random_state=self.random_state,
         )
+        if init is not None:  # start EM from init's variational posterior (sklearn skips its initialisation)
+            for name in ("weight_concentration_", "mean_precision_", "means_", "degrees_of_freedom_",
+                         "covariances_", "precisions_cholesky_", "converged_", "lower_bound_"):
+                setattr(bgmm, name, copy.deepcopy(getattr(init.bgmm_, name)))
+            bgmm.warm_start = True
         # The matrices are tiny: BLAS threads only add contention (5x slower on 2 busy cores).
         with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):
             warnings.simplefilter("ignore", ConvergenceWarning)

@@ -25,6 +25,9 @@ BETA = 1.0
 #: BGMM initialisations per refit; the one whose executed policy the monitor predicts best is kept
 #: (``planner.loop.ActiveLearner(fit_seeds=...)``; a task kind's ``defaults["fit_seeds"]`` overrides it).
 FIT_SEEDS = 1
+#: Whether a refit also tries a fit warm-started from the last kept fit (``ActiveLearner(fit_warm=...)``; a
+#: task kind's ``defaults["fit_warm"]`` overrides it).
+FIT_WARM = False
 #: The BGMM's pruning threshold on the Wishart dof (``models.bgmm.BGMMPolicy(prune_dof=...)``).
 PRUNE_DOF = 0.5
 #: How far a recorded state may lie outside the region or inside an obstacle, in units of the task's

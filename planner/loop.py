@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import time
 from typing import Callable
 
@@ -12,7 +13,7 @@ from models.entropy import renyi2
 from models.errors import ActiveBGMMError, InvalidInputError
 from models.poe import ProductOfExperts
 
-from .defaults import BATCH, FIT_SEEDS, MAX_REPRODUCTION_ERROR, N_QUERIES, SEED, STOP_AT
+from .defaults import BATCH, FIT_SEEDS, FIT_WARM, MAX_REPRODUCTION_ERROR, N_QUERIES, SEED, STOP_AT
 from .monitors import Monitors
 from .kinds import STABILIZERS, auto_stabilizer, default_strategy, executed_tracker, kind_strategy_options, kind_tracker
 from .parallel import resolve_jobs
@@ -69,6 +70,11 @@ class ActiveLearner(Monitors, Resumable):
             :data:`~planner.defaults.FIT_SEEDS`): each refit fits the BGMM from :func:`fit_random_states`
             and keeps the fit whose executed policy the monitor predicts best (:meth:`_fit`). Needs a
             planning model; without one only the first is fitted.
+        fit_warm: each refit also fits the BGMM warm-started from the last kept fit
+            (:func:`planner.refit.refit` ``previous``), kept when the monitor predicts it strictly better
+            (default ``world.defaults["fit_warm"]``, else :data:`~planner.defaults.FIT_WARM`). Needs a
+            planning model. A learner with it is not resumable from :meth:`state` (its fit depends on
+            the fits before it, which the state does not hold).
         demonstrations: the initial demonstrations (e.g. recorded ones read from
             files); default: the world's teacher demonstrates from ``world.initial_starts()``.
     """
@@ -96,6 +102,7 @@ class ActiveLearner(Monitors, Resumable):
         policy_options: dict | None = None,
         demonstrations: list | None = None,
         fit_seeds: int | None = None,
+        fit_warm: bool | None = None,
     ):
         if strategy is None:
             strategy = default_strategy(world)
@@ -140,6 +147,11 @@ class ActiveLearner(Monitors, Resumable):
         self.evaluate = world.success_rate if evaluate is None else evaluate
         self.monitor_q = bool(monitor_q)
         self.fit_seeds = int(fit_seeds)
+        fit_warm = defaults.get("fit_warm", FIT_WARM) if fit_warm is None else fit_warm
+        if not isinstance(fit_warm, (bool, np.bool_)):
+            raise InvalidInputError(f"fit_warm must be true or false, got {fit_warm!r}")
+        self.fit_warm = bool(fit_warm) and self.model is not None
+        self._previous_fit = None  # the last kept fit, the warm start of the next refit (fit_warm)
         self.rng = np.random.default_rng([self.seed, 7])
         self.monitor = None
         if self.model is not None:
@@ -205,7 +217,8 @@ class ActiveLearner(Monitors, Resumable):
         region-prior starts, ties broken by the reproduction of the demonstrations. The choice sees
         neither the held-out starts nor the simulator; without a planning model ``auto`` is ``calibrated``.
         With :attr:`fit_seeds` ``> 1`` (and a model): :func:`planner.refit.refit`, the fit of the BGMM
-        seeds :func:`~planner.refit.fit_random_states` whose executed policy the monitor predicts best.
+        seeds :func:`~planner.refit.fit_random_states` whose executed policy the monitor predicts best;
+        with :attr:`fit_warm` also the fit warm-started from the last kept one.
         """
         states, actions = self._data()
         if self.model is not None:  # what the planning model identifies from the demonstrations (its docstring)
@@ -219,7 +232,10 @@ class ActiveLearner(Monitors, Resumable):
                                     if auto else None)
 
         kept = refit(self.policy, fit_random_states(self.seed, self.fit_seeds if self.model is not None else 1),
-                     states, actions, choose_tracker, self._monitor_success)
+                     states, actions, choose_tracker, self._monitor_success,
+                     previous=self._previous_fit if self.fit_warm else None)
+        if self.fit_warm:
+            self._previous_fit = copy.deepcopy(self.policy)
         self.stabilizer_used, self.tracker = kept.stabilizer, kept.tracker
         self._monitor_rate = kept.monitor  # the monitors of this fit (None: computed on first use)
         self._reproduction = kept.reproduction

@@ -31,22 +31,27 @@ def fit_random_states(seed: int, n: int) -> list[int]:
 
 
 def refit(policy: BGMMPolicy, random_states: list[int], states, actions, choose_tracker: Callable,
-          monitor: Callable) -> Refit:
+          monitor: Callable, previous: BGMMPolicy | None = None) -> Refit:
     """Fit ``policy`` on ``(states, actions)``; with several ``random_states``, fit a copy from each and keep,
     in ``policy`` itself (the object a query problem holds), the fit whose executed policy has the highest
     ``monitor(poe)``, the earliest on ties.
 
     ``choose_tracker(policy) -> (name, tracker, rates, reproductions)`` is the executed tracker's choice
     (:func:`~planner.kinds.executed_tracker`); its ``rates[name]``, when present, is that fit's monitor.
+    ``previous`` (a fitted policy, the last refit's kept fit): one more candidate, fitted from it
+    (:meth:`BGMMPolicy.fit` ``init``, a warm start) after the fresh ones, kept only when the monitor
+    predicts it strictly better (docs/math.md §10).
     """
-    if len(random_states) == 1:
+    if len(random_states) == 1 and previous is None:
         policy.random_state = random_states[0]
         policy.fit(states, actions)
         name, tracker, rates, reproductions = choose_tracker(policy)
         return Refit(rates.get(name), name, tracker, reproductions.get(name))
     best, kept = None, None
-    for random_state in random_states:
-        candidate = BGMMPolicy(**(policy.get_params() | {"random_state": random_state})).fit(states, actions)
+    inits = [(random_state, None) for random_state in random_states] + ([(random_states[0], previous)]
+                                                                        if previous is not None else [])
+    for random_state, init in inits:
+        candidate = BGMMPolicy(**(policy.get_params() | {"random_state": random_state})).fit(states, actions, init)
         name, tracker, rates, reproductions = choose_tracker(candidate)
         rate = rates.get(name)
         rate = float(monitor(ProductOfExperts(candidate, tracker))) if rate is None else rate

@@ -17,6 +17,9 @@ class Resumable:
         ``rng``: the strategy's random state; ``q``: the last round's ``q`` (the warm
         start); ``rounds``: rounds planned so far. :meth:`restore` is its inverse.
         """
+        if getattr(self, "fit_warm", False):
+            raise InvalidInputError("a learner with fit_warm is not resumable: each of its fits depends on the "
+                                    "fits before it, which a resumed learner cannot repeat")
         q = self.results[-1].q if self.results else self.warm_q
         return {
             "rng": self.rng.bit_generator.state,

@@ -81,7 +81,8 @@ class PandaWorld(World):
 
     Attributes:
         defaults: the kind's BGMM and planner settings (:data:`robot.panda.problem.DEFAULTS`; a joint-space
-            policy keeps :data:`~robot.panda.problem.JOINT_COMPONENTS`, the isotropic tracker and the ``auto`` stabilizer).
+            policy keeps :data:`~robot.panda.problem.JOINT_COMPONENTS`, the isotropic tracker, the ``auto`` stabilizer
+            and one BGMM fit per refit).
         barrier: the :class:`~robot.panda.clearance_barrier.ClearanceBarrier` of :meth:`executable`, or ``None``.
         units: the identity (:data:`robot.units.IDENTITY`): joint angles and the cup pose are the robot's own units.
     """
@@ -100,7 +101,7 @@ class PandaWorld(World):
         self.policy_space = task.policy_space
         if self.policy_space == "joint":
             self.defaults = {**DEFAULTS, "n_components": JOINT_COMPONENTS, "tracker_axes": "isotropic",
-                             "stabilizer": "auto"}
+                             "stabilizer": "auto", "fit_seeds": 1}
         self._kinematic_model: ArmPlanningModel | None = None
         self.barrier = ClearanceBarrier.for_task(task, self.collision) if barrier else None
         self.sampler = (RegionStartSampler(task, self.feasibility_margin, self.features)

@@ -54,6 +54,15 @@ def test_same_seed_gives_the_same_curve(tmp_path):
     assert [r["n_demos"] for r in a] == [2, 3, 4]
 
 
+def test_warm_fits_are_a_run_of_their_own_and_the_rows_say_so(tmp_path):
+    plain = lc.run_one(_job(tmp_path, "random", 0, rounds=1))
+    warm = lc.run_one(_job(tmp_path, "random", 0, rounds=1) | {"fit_warm": True})
+    assert all(r["fit_warm"] is True for r in warm) and not any("fit_warm" in r for r in plain)
+    assert lc._run_key(plain[0]) != lc._run_key(warm[0])
+    assert lc._run_key(plain[0]) == lc._run_key(plain[0] | {"fit_warm": False})  # rows before the option
+    assert warm[0]["success"] == plain[0]["success"]  # round 0: nothing to warm-start from
+
+
 def test_oracle_reference_uses_validation_starts_disjoint_from_the_held_out_ones(tmp_path):
     from robot.tasks import load_task
 

@@ -85,3 +85,56 @@ def test_the_learner_keeps_the_seed_whose_executed_policy_the_monitor_predicts_b
     assert learner.predicted_success() == max(v[0] for v in rates.values())
     with pytest.raises(InvalidInputError, match="fit_seeds"):
         ActiveLearner(Point2DWorld(task), strategy="random", fit_seeds=0)
+
+
+def test_a_warm_start_from_a_fit_of_the_same_data_repeats_it_and_bad_inits_are_refused():
+    X, U = _data()
+    first = BGMMPolicy(5, random_state=0).fit(X, U)
+    again = BGMMPolicy(5, random_state=9).fit(X, U, init=first)  # the seed does not enter a warm start
+    grid = np.random.default_rng(1).uniform(-1, 1, size=(50, 2))
+    assert again.bgmm_.n_iter_ <= 2  # EM starts at the converged posterior: one or two more steps
+    np.testing.assert_allclose(again.predict(grid), first.predict(grid), rtol=0, atol=1e-3)  # actions ~ 1
+    X2, U2 = _data(seed=1, n=40)  # one more "demonstration": the warm fit starts from the last partition
+    grown = BGMMPolicy(5, random_state=0).fit(np.r_[X, X2], np.r_[U, U2], init=first)
+    assert grown.n_samples_ == 160 and np.all(np.isfinite(grown.predict(grid)))
+    for bad, match in ((BGMMPolicy(5), "fitted"), ("policy", "fitted"), (BGMMPolicy(4).fit(X, U), "4 components"),
+                       (BGMMPolicy(5).fit(X, U[:, :1]), "1 actions")):
+        with pytest.raises(InvalidInputError, match=match):
+            BGMMPolicy(5).fit(X, U, init=bad)
+
+
+def test_refit_keeps_the_warm_start_only_when_the_monitor_predicts_it_strictly_better():
+    X, U = _data()
+    previous = BGMMPolicy(5, random_state=4).fit(X[:80], U[:80])
+    states = fit_random_states(0, 2)
+    for warm_rate, want_warm in ((0.9, True), (0.7, False)):  # a tie keeps the earlier, fresh fit
+        seen = []
+
+        def choose(policy):
+            warm = bool(policy.bgmm_.warm_start)
+            seen.append(warm)
+            return "fixed", "tracker", {"fixed": warm_rate if warm else (0.7 if policy.random_state == states[0]
+                                                                            else 0.5)}, {}
+
+        policy = BGMMPolicy(5, random_state=0)
+        out = refit(policy, states, X, U, choose, monitor=None, previous=previous)
+        assert seen == [False, False, True] and bool(policy.bgmm_.warm_start) is want_warm
+        assert out.monitor == max(0.7, warm_rate)
+    # one seed and a previous fit: still two candidates
+    seen.clear()
+    refit(BGMMPolicy(5, random_state=0), [0], X, U, choose, monitor=None, previous=previous)
+    assert seen == [False, True]
+
+
+def test_a_learner_with_warm_fits_keeps_its_last_fit_and_refuses_to_be_resumed():
+    task = load_task("reach2d")
+    learner = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, fit_warm=True, monitor_starts=30,
+                            evaluate=lambda p: 0.0)
+    assert learner.fit_warm and learner._previous_fit is not learner.policy
+    grid = np.random.default_rng(2).uniform(-1, 1, size=(20, 2))
+    np.testing.assert_array_equal(learner._previous_fit.predict(grid), learner.policy.predict(grid))
+    with pytest.raises(InvalidInputError, match="not resumable"):
+        learner.state()
+    assert ActiveLearner(Point2DWorld(task), strategy="random", seed=0, monitor_starts=30).fit_warm is False
+    with pytest.raises(InvalidInputError, match="fit_warm"):
+        ActiveLearner(Point2DWorld(task), strategy="random", fit_warm=1)
