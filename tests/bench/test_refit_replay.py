@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -12,13 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "bench"))
 import learning_curves as lc  # noqa: E402
-
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("refit_replay", ROOT / "bench" / "refit_replay.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+import refit_replay  # noqa: E402
 
 
 def test_the_replay_repeats_the_run_s_own_refits_and_adds_the_warm_rule(tmp_path):
@@ -29,7 +22,7 @@ def test_the_replay_repeats_the_run_s_own_refits_and_adds_the_warm_rule(tmp_path
     log.write_text("".join(json.dumps(r) + "\n" for r in rows))
     out = tmp_path / "replay.jsonl"
     # the 2D world's own held-out starts are not the bench's: compare the monitors, which are the same starts
-    assert _bench().main([str(log), "--strategy", "visits", "--seed", "0", "--out", str(out)]) == 0
+    assert refit_replay.main([str(log), "--strategy", "visits", "--seed", "0", "--out", str(out)]) == 0
     replay = [json.loads(x) for x in out.read_text().splitlines()]
     assert [r["round"] for r in replay] == [1]
     for r, run in zip(replay, rows[1:]):
@@ -37,4 +30,4 @@ def test_the_replay_repeats_the_run_s_own_refits_and_adds_the_warm_rule(tmp_path
         assert r["warm_monitor"] >= r["fresh_monitor"]  # the warm rule keeps the fresh fit unless better
         assert isinstance(r["warm_kept"], bool) and 0.0 <= r["warm_success"] <= 1.0
     with pytest.raises(SystemExit):
-        _bench().main([str(log), "--strategy", "random", "--seed", "0", "--out", str(out)])
+        refit_replay.main([str(log), "--strategy", "random", "--seed", "0", "--out", str(out)])
