@@ -272,7 +272,7 @@ README_ROWS = (
     ("2D reach2d", "docs/figures/learning_curves_default.json", "reach2d", (2, 5, 9, 13, 17)),
     ("2D corridor", "docs/figures/learning_curves_default.json", "reach2d_corridor", (2, 5, 9, 13, 17)),
     ("2D maze", "docs/figures/learning_curves_default.json", "reach2d_maze", (2, 5, 9, 13, 17)),
-    ("Panda (task space)", "docs/figures/panda_learning_curves_task_gain.json", "panda_box", (11, 14, 18, 22, 26)),
+    ("Panda (task space)", "docs/figures/panda_learning_curves_default.json", "panda_box", (11, 14, 18, 22, 26)),
 )
 
 
