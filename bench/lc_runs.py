@@ -4,8 +4,10 @@ every backend executes); ``bench/learning_curves.py`` is the command."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
+from pathlib import Path
 import time
 from typing import Iterator
 
@@ -22,6 +24,14 @@ HELD_OUT_SEED, VALIDATION_SEED, TEST_SEED = 1000, 2000, 3000
 
 #: ``--split`` -> the held-out starts' seed (dev: where defaults are chosen; test: where they are reported).
 SPLITS = {"dev": HELD_OUT_SEED, "test": TEST_SEED}
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The rows of a learning-curve file: its ``.jsonl`` log (one row per line) or its ``.json`` summary."""
+    text = Path(path).read_text()
+    if Path(path).suffix == ".jsonl":
+        return [json.loads(line) for line in text.splitlines() if line.strip()]
+    return json.loads(text)["rows"]
 
 
 def panda_test_seed(dev_seed: int) -> int:
@@ -162,14 +172,10 @@ def iter_rounds(job: dict) -> Iterator[dict]:
     task = load_layout(job["layout"], job.get("task"))
     split = job.get("split", "dev")
     if job.get("mismatch"):  # the simulated world differs from the task's nominal dynamics
-        import dataclasses
-
         from robot.point2d.task import SimulatorConfig
 
         task = dataclasses.replace(task, simulator=SimulatorConfig(**job["mismatch"]))
     if task.kind != "point2d" and split != "dev":  # the Panda: other draws of its own held-out rule
-        import dataclasses
-
         task = dataclasses.replace(task, held_out_seed=panda_test_seed(task.held_out_seed))
     world = make_world(task, seed=job["seed"])
     if task.kind == "point2d":

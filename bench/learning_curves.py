@@ -80,7 +80,7 @@ for _path in (ROOT, ROOT / "bench"):
 from sweep_backends import BACKENDS, RoundFinished, RunFailed, SweepBackend, make_backend  # noqa: E402
 from lc_runs import (HELD_OUT_SEED, LAYOUTS, SPLITS, STRATEGIES, TEST_SEED, VALIDATION_SEED, evaluator,  # noqa: E402,F401
                      expand_layouts, generated_seed, held_out, iter_rounds, load_layout, panda_test_seed, parse_mismatch,
-                     parse_spec, run_one)
+                     parse_spec, read_rows, run_one)
 from lc_summary import figure, first_reaching, paired, splits_of, summarise  # noqa: E402,F401
 
 #: The environment of every run's process on any backend (the same as this one's).
@@ -203,9 +203,7 @@ def main(argv=None) -> int:
         for src in args.sources:
             if not src.is_file():
                 p.error(f"--from: no such file {src}")
-            text = src.read_text()
-            rows += ([json.loads(line) for line in text.splitlines() if line.strip()] if src.suffix == ".jsonl"
-                     else json.loads(text)["rows"])
+            rows += read_rows(src)
         summary = summarise(rows)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.out.with_suffix(".json.tmp")

@@ -46,14 +46,15 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
-    from lc_runs import load_layout
+    from lc_runs import load_layout, read_rows
     from models.errors import ActiveBGMMError
     from planner.loop import ActiveLearner
     from robot.registry import make_world
 
     threadpool_limits(1)
-    text = args.log.read_text()
-    rows = json.loads(text)["rows"] if args.log.suffix == ".json" else [json.loads(x) for x in text.splitlines() if x]
+    if not args.log.is_file():
+        p.error(f"no such file {args.log}")
+    rows = read_rows(args.log)
     run = sorted((r for r in rows if r["strategy"] == args.strategy and r["seed"] == args.seed), key=lambda r: r["round"])
     if not run or run[0].get("split", "dev") != "dev" or run[0].get("mismatch"):
         p.error(f"{args.log}: no dev-split run of {args.strategy!r} with seed {args.seed}")

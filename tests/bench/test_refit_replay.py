@@ -31,3 +31,10 @@ def test_the_replay_repeats_the_run_s_own_refits_and_adds_the_warm_rule(tmp_path
         assert isinstance(r["warm_kept"], bool) and 0.0 <= r["warm_success"] <= 1.0
     with pytest.raises(SystemExit):
         refit_replay.main([str(log), "--strategy", "random", "--seed", "0", "--out", str(out)])
+
+
+def test_a_missing_run_file_is_refused_by_name(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        refit_replay.main([str(tmp_path / "none.jsonl"), "--strategy", "visits", "--seed", "0",
+                           "--out", str(tmp_path / "o.jsonl")])
+    assert "no such file" in capsys.readouterr().err and not (tmp_path / "o.jsonl").exists()
