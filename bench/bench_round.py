@@ -48,12 +48,12 @@ def parse_setting(text: str) -> dict:
     out: dict = {"jobs": 1, "stabilizer": None, "fit_seeds": None}
     for part in filter(None, (p.strip() for p in text.split(";"))):
         key, _, value = part.partition("=")
-        if key == "jobs":
-            out["jobs"] = int(value)
+        if key in ("jobs", "fit_seeds"):
+            if not value.isdigit() or int(value) < 1:
+                raise SystemExit(f"setting {key!r} in {text!r} must be an integer >= 1, got {value!r}")
+            out[key] = int(value)
         elif key == "stabilizer":
             out["stabilizer"] = value
-        elif key == "fit_seeds":
-            out["fit_seeds"] = int(value)
         else:
             raise SystemExit(f"unknown setting {key!r} in {text!r} (known: jobs, stabilizer, fit_seeds)")
     return out

@@ -32,3 +32,6 @@ def test_round_bench_refuses_unknown_settings():
     with pytest.raises(SystemExit, match="unknown setting"):
         _bench().parse_setting("cores=2")
     assert _bench().parse_setting("jobs=2;fit_seeds=3") == {"jobs": 2, "stabilizer": None, "fit_seeds": 3}
+    for bad in ("fit_seeds=0", "fit_seeds=three", "jobs=-1"):
+        with pytest.raises(SystemExit, match="integer >= 1"):
+            _bench().parse_setting(bad)
