@@ -213,15 +213,21 @@ class ProductOfExperts:
 
     The BGMM conditional is moment matched (``part``, default total) to a GMM
     and multiplied by the tracker's Gaussian (math.md §8); where the BGMM is
-    uncertain its covariances are large and the tracker dominates.
+    uncertain its covariances are large and the tracker dominates. With a
+    ``goal_ball`` (:class:`~models.goal_ball.GoalBall`) every action, mean or
+    sample, is projected so that it approaches the goal inside the ball.
     """
 
-    def __init__(self, policy, tracker: "LinearTracker | CalibratedTracker", part: str = "total"):
+    def __init__(self, policy, tracker: "LinearTracker | CalibratedTracker", part: str = "total", goal_ball=None):
         if part not in PARTS:
             raise InvalidInputError(f"part must be one of {PARTS}, got {part!r}")
         self.policy = policy
         self.tracker = tracker
         self.part = part
+        self.goal_ball = goal_ball
+
+    def _final(self, X, U) -> np.ndarray:
+        return U if self.goal_ball is None else self.goal_ball.project(X, U)
 
     def condition(self, x) -> GaussianMixture:
         """The product mixture for one state (unbatched) or a batch ``(N, Dx)``."""
@@ -233,13 +239,13 @@ class ProductOfExperts:
         return cond.moment_matched(self.part).product(self.tracker.mean(x), self.tracker.covariance_at(x))
 
     def predict(self, X) -> np.ndarray:
-        """Mean action of the product mixture."""
-        return self.condition(X).mean()
+        """Mean action of the product mixture (projected by the goal ball)."""
+        return self._final(X, self.condition(X).mean())
 
     def sample(self, X, rng=None) -> np.ndarray:
-        """One action per state from the product mixture."""
+        """One action per state from the product mixture (projected by the goal ball)."""
         rng = np.random.default_rng(rng)
         mix = self.condition(X)
         if not mix.batch_shape:
-            return mix.sample(1, rng)[0]
-        return np.stack([mix[b].sample(1, rng)[0] for b in range(len(mix))])
+            return self._final(X, mix.sample(1, rng)[0])
+        return self._final(X, np.stack([mix[b].sample(1, rng)[0] for b in range(len(mix))]))

@@ -13,9 +13,13 @@ The file is plain JSON, readable without this package (docs/guide.md, "The expor
                   (Σ_s(x) = (a ‖x − goal‖² + b) I, per axis diag_j(a_j d² + b_j))
     stabilizer    which tracker the executed policy uses (a name of planner.kinds.STABILIZERS but "auto")
     part          the BGMM conditional's part in the product ("total")
+    goal_ball     null, or {"goal": (Du,), "radius": r, "rate": κ} in the policy's units: inside
+                  ‖e‖ <= r (e = x/ℓ − goal) the action u is replaced by
+                  u − max(0, eᵀu + κ‖e‖²) / ‖e‖² · e
 
-The action at a state ``x`` (task units) is ``ℓ · E[u]`` of the product of the moment-matched
-BGMM conditional at ``x / ℓ`` and the tracker's Gaussian there (docs/math.md §2, §8).
+The action at a state ``x`` (task units) is ``ℓ · u`` with ``u`` the mean of the product of the
+moment-matched BGMM conditional at ``x / ℓ`` and the tracker's Gaussian there, projected by the goal
+ball (docs/math.md §2, §8).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import numpy as np
 from ._validation import as_finite_array, frozen
 from .conditioning import TMixtureConditioner
 from .errors import InvalidInputError
+from .goal_ball import GoalBall
 from .mixtures import StudentTMixture
 from .poe import CalibratedTracker, LinearTracker, ProductOfExperts
 
@@ -94,6 +99,7 @@ def policy_to_dict(poe: ProductOfExperts, *, length_unit: float = 1.0, stabilize
         "predictive": {"weights": pred.weights.tolist(), "locations": pred.locations.tolist(),
                        "scales": pred.scales.tolist(), "dofs": pred.dofs.tolist()},
         "tracker": _tracker_dict(poe.tracker), "stabilizer": stabilizer, "part": poe.part,
+        "goal_ball": None if poe.goal_ball is None else poe.goal_ball.to_dict(),
     }
 
 
@@ -136,7 +142,11 @@ def policy_from_dict(data: dict) -> ExecutedPolicy:
         if policy.n_actions_ != base.goal.shape[0] or base.gain.shape != (policy.n_actions_, policy.n_states_):
             raise InvalidInputError(f"the tracker's goal {base.goal.shape} and gain {base.gain.shape} do not fit "
                                     f"{policy.n_states_} states and {policy.n_actions_} actions")
-        return ExecutedPolicy(ProductOfExperts(policy, tracker, part=data.get("part", "total")),
+        ball = data.get("goal_ball")
+        ball = None if ball is None else GoalBall.from_dict(ball)
+        if ball is not None and ball.goal.shape != base.goal.shape:
+            raise InvalidInputError(f"the goal ball's goal {ball.goal.shape} does not fit {policy.n_actions_} actions")
+        return ExecutedPolicy(ProductOfExperts(policy, tracker, part=data.get("part", "total"), goal_ball=ball),
                               float(data["length_unit"]), str(data.get("stabilizer", "")))
     except KeyError as exc:
         raise InvalidInputError(f"policy file: missing field {exc}") from None

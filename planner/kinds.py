@@ -94,41 +94,46 @@ def fitted_stabilizer(name: str, base, defaults, states, actions):
     return kind_tracker(base, defaults, anchor="floor", slope_factor=SLOPE_FACTORS[name]).fit(states, actions)
 
 
-def auto_stabilizer(policy, trackers: dict, success, fidelity=None, n_starts: int = 1) -> tuple[str, dict, dict]:
+def auto_stabilizer(policy, trackers: dict, success, fidelity=None, n_starts: int = 1,
+                    goal_ball=None) -> tuple[str, dict, dict]:
     """``--stabilizer auto``'s choice among ``trackers`` (name → tracker, in order of preference):
     ``(name, rates, reproductions)`` with ``rates`` each candidate's predicted success (``success(poe)``,
     the monitor's, from ``n_starts`` region-prior starts) and ``reproductions`` the
     :class:`~planner.fidelity.Reproduction` (``fidelity(poe)``, from the demonstrations' starts) of the
-    candidates kept.
+    candidates kept. Every candidate's product carries ``goal_ball``.
 
-    The candidates whose predicted success is within one start's worth (``1 / n_starts``) of the best are
-    kept; of those, the one whose product reproduces the demonstrations best (smallest mean error), so
-    that goal reaching is never bought with fidelity (docs/math.md §8); ties (or no ``fidelity``) keep
-    the earlier candidate.
+    The candidates whose predicted success is not resolved below the best's are kept: within two binomial
+    standard errors of it, and never less than one start's worth (``1 / n_starts``); of those, the one that
+    reaches the goal from the most demonstrations' starts and then reproduces the demonstrations best
+    (smallest mean error), so that goal reaching is never bought with fidelity (docs/math.md §8); ties
+    (or no ``fidelity``) keep the earlier candidate.
     """
-    poes = {name: ProductOfExperts(policy, tracker) for name, tracker in trackers.items()}
+    poes = {name: ProductOfExperts(policy, tracker, goal_ball=goal_ball) for name, tracker in trackers.items()}
     rates = {name: float(success(poe)) for name, poe in poes.items()}
     best = max(rates.values())
-    kept = [name for name in poes if rates[name] >= best - 1.0 / max(int(n_starts), 1) - 1e-12]
+    n = max(int(n_starts), 1)
+    margin = max(1.0 / n, 2.0 * float(np.sqrt(best * (1.0 - best) / n)))
+    kept = [name for name in poes if rates[name] >= best - margin - 1e-12]
     if fidelity is None or len(kept) == 1:
         return kept[0], rates, {}
     reproductions = {name: fidelity(poes[name]) for name in kept}
-    return min(kept, key=lambda name: (reproductions[name].error, kept.index(name))), rates, reproductions
+    return min(kept, key=lambda name: (-reproductions[name].reached_fraction, reproductions[name].error,
+                                       kept.index(name))), rates, reproductions
 
 
 def executed_tracker(setting: str, base, defaults, states, actions, auto=None) -> tuple[str, object, dict, dict]:
     """The executed policy's tracker under the stabilizer ``setting``, fitted to ``(states, actions)``:
     ``(name, tracker, rates, reproductions)``.
 
-    With ``auto = (policy, success, fidelity, n_starts)`` (``setting == "auto"`` and a planning model),
+    With ``auto = (policy, success, fidelity, n_starts, goal_ball)`` (``setting == "auto"`` and a planning model),
     :func:`auto_stabilizer`'s choice among :func:`stabilizer_candidates` (its ``rates`` and
     ``reproductions``); else the setting's own tracker (``auto`` without a model is ``calibrated``;
     ``goal-anchored`` is ``calibrated`` where the kind's fit is floor-anchored already), with empty dicts.
     """
     if auto is not None:
-        policy, success, fidelity, n_starts = auto
+        policy, success, fidelity, n_starts, goal_ball = auto
         trackers = stabilizer_candidates(base, defaults, states, actions)
-        name, rates, reproductions = auto_stabilizer(policy, trackers, success, fidelity, n_starts=n_starts)
+        name, rates, reproductions = auto_stabilizer(policy, trackers, success, fidelity, n_starts, goal_ball)
         return name, trackers[name], rates, reproductions
     name = "calibrated" if setting == "auto" else setting
     if name == "goal-anchored" and _calibrated_is_goal_anchored(base, defaults):

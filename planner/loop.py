@@ -167,7 +167,7 @@ class ActiveLearner(Monitors, Resumable):
             if not self.demonstrations:
                 raise InvalidInputError("demonstrations: need at least one demonstration")
         self._base_tracker = world.stabilizer()
-        self.tracker = self._base_tracker
+        self.tracker, self.goal_ball = self._base_tracker, None
         self._fit()
         self._planner: QueryPlanner | None = None
         self._problem: Problem | None = None
@@ -225,15 +225,16 @@ class ActiveLearner(Monitors, Resumable):
             self.model = self.model.calibrated(self.demonstrations)
         self._references = None  # the demonstrations the fidelity monitor compares with, in the policy's space
         auto = self.stabilizer == "auto" and self.model is not None
+        self.goal_ball = self.world.goal_ball(states, actions)  # the final approach (docs/math.md §8)
 
         def choose_tracker(policy):
             return executed_tracker(self.stabilizer, self._base_tracker, self.world.defaults, states, actions,
-                                    (policy, self._monitor_success, self._reproduction_of, len(self.monitor))
-                                    if auto else None)
+                                    (policy, self._monitor_success, self._reproduction_of, len(self.monitor),
+                                     self.goal_ball) if auto else None)
 
         kept = refit(self.policy, fit_random_states(self.seed, self.fit_seeds if self.model is not None else 1),
                      states, actions, choose_tracker, self._monitor_success,
-                     previous=self._previous_fit if self.fit_warm else None)
+                     previous=self._previous_fit if self.fit_warm else None, goal_ball=self.goal_ball)
         if self.fit_warm:
             self._previous_fit = copy.deepcopy(self.policy)
         self.stabilizer_used, self.tracker = kept.stabilizer, kept.tracker
@@ -242,7 +243,7 @@ class ActiveLearner(Monitors, Resumable):
 
     @property
     def poe(self) -> ProductOfExperts:
-        return ProductOfExperts(self.policy, self.tracker)
+        return ProductOfExperts(self.policy, self.tracker, goal_ball=self.goal_ball)
 
     def marginal_entropy(self) -> float:
         return float(renyi2(self.policy.state_marginal_.moment_matched()))

@@ -31,7 +31,7 @@ def fit_random_states(seed: int, n: int) -> list[int]:
 
 
 def refit(policy: BGMMPolicy, random_states: list[int], states, actions, choose_tracker: Callable,
-          monitor: Callable, previous: BGMMPolicy | None = None) -> Refit:
+          monitor: Callable, previous: BGMMPolicy | None = None, goal_ball=None) -> Refit:
     """Fit ``policy`` on ``(states, actions)``; with several ``random_states``, fit a copy from each and keep,
     in ``policy`` itself (the object a query problem holds), the fit whose executed policy has the highest
     ``monitor(poe)``, the earliest on ties.
@@ -40,7 +40,8 @@ def refit(policy: BGMMPolicy, random_states: list[int], states, actions, choose_
     (:func:`~planner.kinds.executed_tracker`); its ``rates[name]``, when present, is that fit's monitor.
     ``previous`` (a fitted policy, the last refit's kept fit): one more candidate, fitted from it
     (:meth:`BGMMPolicy.fit` ``init``, a warm start) after the fresh ones, kept only when the monitor
-    predicts it strictly better (docs/math.md §10).
+    predicts it strictly better (docs/math.md §10). ``goal_ball``: the executed products' (their monitor,
+    where ``choose_tracker`` gives none).
     """
     if len(random_states) == 1 and previous is None:
         policy.random_state = random_states[0]
@@ -54,7 +55,7 @@ def refit(policy: BGMMPolicy, random_states: list[int], states, actions, choose_
         candidate = BGMMPolicy(**(policy.get_params() | {"random_state": random_state})).fit(states, actions, init)
         name, tracker, rates, reproductions = choose_tracker(candidate)
         rate = rates.get(name)
-        rate = float(monitor(ProductOfExperts(candidate, tracker))) if rate is None else rate
+        rate = float(monitor(ProductOfExperts(candidate, tracker, goal_ball=goal_ball))) if rate is None else rate
         if best is None or rate > best.monitor + 1e-12:
             best, kept = Refit(rate, name, tracker, reproductions.get(name)), candidate
     policy.__dict__.update(vars(kept))  # the fitted state, random_state included

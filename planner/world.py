@@ -73,6 +73,11 @@ class World:
         Default: the demonstration itself."""
         return demonstration
 
+    def goal_ball(self, states, actions):
+        """The executed policy's :class:`~models.goal_ball.GoalBall` fitted to the demonstrated ``states`` and
+        ``actions`` in the policy's space, or ``None`` (the default: no final-approach constraint)."""
+        return None
+
     def random_starts(self, rng: np.random.Generator, n: int, n_jobs: int = 1) -> np.ndarray:
         """``(n, D)``: ``n`` of :meth:`random_start`'s draws at once, the same starts and the same ``rng``
         state after (a world may compute them on ``n_jobs`` processes). Default: one by one."""

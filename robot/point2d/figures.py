@@ -202,7 +202,7 @@ def run_figures(learners: dict, out: Path) -> list[Path]:
         before = BGMMPolicy(learner.policy.n_components, random_state=learner.seed).fit(
             np.concatenate([dm.states for dm in initial]), np.concatenate([dm.actions for dm in initial])
         )
-        policies = {"before (PoE)": (ProductOfExperts(before, learner.tracker), initial)} | policies
+        policies = {"before (PoE)": (ProductOfExperts(before, learner.tracker, goal_ball=learner.goal_ball), initial)} | policies
     paths.append(
         rollout_figure(
             learner.world, policies, starts, out / "rollouts.png", queries=learner.demonstrated_from,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from models.goal_ball import GoalBall
 from models.poe import LinearTracker
 from planner.problems import Problem
 from planner.world import World
@@ -73,6 +74,11 @@ class Point2DWorld(World):
     def stabilizer(self) -> LinearTracker:
         """The LQR tracker toward the goal (``x_{t+1} = x_t + dt u``)."""
         return LinearTracker(self.task.goal_position, self.task.dt)
+
+    def goal_ball(self, states, actions) -> GoalBall | None:
+        """The ball round the goal in which the executed policy must approach it, from the demonstrations
+        (:meth:`models.goal_ball.GoalBall.fit` with the goal tolerance; docs/math.md §8)."""
+        return GoalBall.fit(self.task.goal_position, states, actions, self.task.goal_tolerance)
 
     def success_rate(self, policy, starts=None) -> float:
         """Fraction of successful mean-action rollouts of ``policy`` from the held-out starts."""

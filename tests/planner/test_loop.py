@@ -51,8 +51,9 @@ def test_until_stops_at_the_first_round_whose_rule_holds():
 
 @pytest.mark.parametrize("layout", ["reach2d", "reach2d_maze"])
 def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
-    """``auto``: of the candidates within one monitor start of the best predicted success, the one that
-    reproduces the demonstrations best; each computed here from the candidates' definitions."""
+    """``auto``: of the candidates within two binomial SE (at least one monitor start) of the best predicted
+    success, the one that reaches the goal from the most demonstrations' starts and then reproduces the
+    demonstrations best; each computed here from the candidates' definitions, with the goal ball."""
     from models import ProductOfExperts
     from models.poe import CalibratedTracker
     from planner.fidelity import path_distance
@@ -66,15 +67,17 @@ def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
     trackers.update({name: CalibratedTracker(base, anchor="floor", slope_factor=SLOPE_FACTORS[name]).fit(states, actions)
                      for name in ("goal-anchored", "goal-anchored-loose")})
     trackers["fixed"] = base
-    rates, errors = {}, {}
+    rates, errors, reached = {}, {}, {}
     starts = np.array([d.start for d in learner.demonstrations])
     for name, tracker in trackers.items():
-        poe = ProductOfExperts(learner.policy, tracker)
+        poe = ProductOfExperts(learner.policy, tracker, goal_ball=learner.goal_ball)
         rates[name] = float(np.mean(learner.model.simulate(poe, learner.monitor).success))
         out = learner.model.simulate(poe, starts, record=True)
         errors[name] = np.mean([path_distance(p, d.states) for p, d in zip(out.paths, learner.demonstrations)])
-    kept = [n for n in trackers if rates[n] >= max(rates.values()) - 1.0 / len(learner.monitor) - 1e-12]
-    best = min(kept, key=lambda n: (errors[n], kept.index(n)))
+        reached[name] = float(np.mean(out.success))
+    n, top = len(learner.monitor), max(rates.values())
+    kept = [k for k in trackers if rates[k] >= top - max(1.0 / n, 2 * np.sqrt(top * (1 - top) / n)) - 1e-12]
+    best = min(kept, key=lambda k: (-reached[k], errors[k], kept.index(k)))
     assert learner.stabilizer_used == best
     assert learner.predicted_success() == pytest.approx(rates[best], abs=0.0)  # the monitor is the chosen one
     assert learner.reproduction_error() == pytest.approx(errors[best], rel=1e-12)
@@ -90,28 +93,44 @@ def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
 
 
 def test_auto_stabilizer_rule_on_given_rates_and_errors():
-    """Within one start of the best predicted success, the smallest reproduction error; fidelity is only
-    measured for the candidates kept."""
+    """Within two binomial SE (at least one start) of the best predicted success, the most demonstrations'
+    starts reached, then the smallest reproduction error; fidelity is only measured for the candidates kept,
+    and every candidate's product carries the goal ball."""
     from planner.fidelity import Reproduction
     from planner.kinds import auto_stabilizer
 
-    trackers = {"a": "ta", "b": "tb", "c": "tc"}
-    monitor = {"ta": 0.9, "tb": 0.85, "tc": 0.5}
+    trackers = {"a": "ta", "b": "tb", "c": "tc", "d": "td"}
+    monitor = {"ta": 0.9, "tb": 0.85, "tc": 0.5, "td": 0.88}
     repro = {"ta": Reproduction(np.array([0.2, 0.2]), np.array([True, True])),
              "tb": Reproduction(np.array([0.1, 0.1]), np.array([True, False])),
-             "tc": Reproduction(np.array([0.01, 0.01]), np.array([True, True]))}
-    asked = []
+             "tc": Reproduction(np.array([0.01, 0.01]), np.array([True, True])),
+             "td": Reproduction(np.array([0.15, 0.15]), np.array([True, True]))}
+    asked, balls = [], []
+    ball = object()
 
     def fidelity(poe):
         asked.append(poe.tracker)
         return repro[poe.tracker]
 
-    name, rates, kept = auto_stabilizer(None, trackers, lambda poe: monitor[poe.tracker], fidelity, n_starts=10)
-    assert name == "b" and rates == {"a": 0.9, "b": 0.85, "c": 0.5} and set(kept) == {"a", "b"}
-    assert sorted(asked) == ["ta", "tb"]  # c is far below: never rolled out from the demonstrations
-    name, _, _ = auto_stabilizer(None, trackers, lambda poe: monitor[poe.tracker], fidelity, n_starts=100)
-    assert name == "a"  # b is now more than one start's worth below a
-    name, _, kept = auto_stabilizer(None, trackers, lambda poe: monitor[poe.tracker], None, n_starts=10)
+    def success(poe):
+        balls.append(poe.goal_ball)
+        return monitor[poe.tracker]
+
+    # 10 starts: 2 SE of 0.9 is 0.19, so a, b and d are kept; b misses a goal, d reproduces better than a
+    name, rates, kept = auto_stabilizer(None, trackers, success, fidelity, n_starts=10, goal_ball=ball)
+    assert name == "d" and rates == {"a": 0.9, "b": 0.85, "c": 0.5, "d": 0.88} and set(kept) == {"a", "b", "d"}
+    assert sorted(asked) == ["ta", "tb", "td"]  # c is far below: never rolled out from the demonstrations
+    assert balls == [ball] * 4
+    # 10,000 starts: 2 SE is 0.006, only a is kept
+    name, _, kept = auto_stabilizer(None, trackers, success, fidelity, n_starts=10_000)
+    assert name == "a" and kept == {}
+    # a perfect best: the margin is one start's worth
+    perfect = {"ta": 1.0, "tb": 0.5, "tc": 0.5, "td": 0.95}
+    name, _, kept = auto_stabilizer(None, trackers, lambda poe: perfect[poe.tracker], fidelity, n_starts=10)
+    assert name == "d" and set(kept) == {"a", "d"}
+    name, _, kept = auto_stabilizer(None, trackers, lambda poe: perfect[poe.tracker], fidelity, n_starts=100)
+    assert name == "a" and kept == {}
+    name, _, kept = auto_stabilizer(None, trackers, success, None, n_starts=10)
     assert name == "a" and kept == {}
 
 

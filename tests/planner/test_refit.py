@@ -77,8 +77,8 @@ def test_the_learner_keeps_the_seed_whose_executed_policy_the_monitor_predicts_b
         policy = BGMMPolicy(learner.policy.n_components, random_state=r).fit(states, actions)
         name, tracker, _, _ = executed_tracker("auto", learner._base_tracker, learner.world.defaults, states, actions,
                                                (policy, learner._monitor_success, learner._reproduction_of,
-                                                len(learner.monitor)))
-        rates[r] = (learner._monitor_success(ProductOfExperts(policy, tracker)), name)
+                                                len(learner.monitor), learner.goal_ball))
+        rates[r] = (learner._monitor_success(ProductOfExperts(policy, tracker, goal_ball=learner.goal_ball)), name)
     best = max(rates, key=lambda r: (rates[r][0], -list(rates).index(r)))
     assert learner.policy.random_state == best
     assert learner.predicted_success() == rates[best][0] and learner.stabilizer_used == rates[best][1]
