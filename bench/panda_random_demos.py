@@ -68,8 +68,10 @@ def main(argv=None) -> int:
             data = [world.to_policy_space(d) for d in demos[:count]]
             S, A = np.concatenate([d.states for d in data]), np.concatenate([d.actions for d in data])
             bgmm = BGMMPolicy(k, random_state=seed).fit(S, A)
-            trackers = stabilizer_candidates(world.stabilizer(), world.defaults, S, A)
-            auto, predicted, _ = auto_stabilizer(world.planning_model(), bgmm, trackers, monitor)
+            trackers = stabilizer_candidates(world.stabilizer(), world.defaults, S, A, bgmm)
+            model = world.planning_model()
+            auto, predicted, _ = auto_stabilizer(bgmm, trackers, lambda poe: float(np.mean(model.simulate(poe, monitor).success)),
+                                                 n_starts=len(monitor))
             for name in args.trackers.split(","):
                 outs = [world.rollout(ProductOfExperts(bgmm, trackers[name]), q) for q in held]
                 reasons = Counter(o.reason for o in outs if o.reason)

@@ -10,7 +10,8 @@ The file is plain JSON, readable without this package (docs/guide.md, "The expor
     tracker       goal (Du,), dt, gain K (Du, Dx), and the covariance model:
                   {"kind": "fixed", "covariance": (Du, Du)} or
                   {"kind": "calibrated", "axes": "isotropic" | "per-axis", "slope": a, "offset": b, "floor": b_min}
-                  (Σ_s(x) = (a ‖x − goal‖² + b) I, per axis diag_j(a_j d² + b_j))
+                  (Σ_s(x) = (a ‖x − goal‖² + b) I, per axis diag_j(a_j d² + b_j)), and optionally
+                  "local_inflation": c, Σ_s(x) times 1 + c exp(−½ min_k δ_k²(x)) (δ_k² the conditioning's)
     stabilizer    which tracker the executed policy uses (a name of planner.kinds.STABILIZERS but "auto")
     part          the BGMM conditional's part in the product ("total")
     goal_ball     null, or {"goal": (Du,), "radius": r, "rate": κ} in the policy's units: inside
@@ -34,6 +35,7 @@ from ._validation import as_finite_array, frozen
 from .conditioning import TMixtureConditioner
 from .errors import InvalidInputError
 from .goal_ball import GoalBall
+from .local_tracker import LocalTracker
 from .mixtures import StudentTMixture
 from .poe import CalibratedTracker, LinearTracker, ProductOfExperts
 
@@ -82,6 +84,8 @@ class ExecutedPolicy:
 
 
 def _tracker_dict(tracker) -> dict:
+    if isinstance(tracker, LocalTracker):
+        return _tracker_dict(tracker.tracker) | {"local_inflation": tracker.inflation}
     base = tracker.tracker if isinstance(tracker, CalibratedTracker) else tracker
     out = {"goal": np.asarray(base.goal).tolist(), "dt": float(base.dt), "gain": np.asarray(base.gain).tolist()}
     if isinstance(tracker, CalibratedTracker):
@@ -139,6 +143,10 @@ def policy_from_dict(data: dict) -> ExecutedPolicy:
             tracker = base
         else:
             raise InvalidInputError(f"unknown tracker kind {t['kind']!r}")
+        if t.get("local_inflation") is not None:
+            if t["kind"] != "calibrated":
+                raise InvalidInputError("local_inflation needs a calibrated tracker")
+            tracker = LocalTracker.of_policy(tracker, policy, t["local_inflation"])
         if policy.n_actions_ != base.goal.shape[0] or base.gain.shape != (policy.n_actions_, policy.n_states_):
             raise InvalidInputError(f"the tracker's goal {base.goal.shape} and gain {base.gain.shape} do not fit "
                                     f"{policy.n_states_} states and {policy.n_actions_} actions")

@@ -6,20 +6,24 @@ import inspect
 
 import numpy as np
 
+from models.errors import InvalidInputError
+from models.local_tracker import LocalTracker
 from models.poe import CalibratedTracker, ProductOfExperts
 
 from .strategies import DEFAULT_STRATEGY, STRATEGIES
 
-__all__ = ["DEFAULT_WITHOUT_MODEL", "LOOSE_SLOPE_FACTOR", "SLOPE_FACTORS", "AUTO_SLOPES", "STABILIZERS", "fitted_stabilizer", "executed_tracker", "stabilizer_candidates", "auto_stabilizer", "default_strategy",
+__all__ = ["DEFAULT_WITHOUT_MODEL", "LOCAL_INFLATION", "LOOSE_SLOPE_FACTOR", "SLOPE_FACTORS", "AUTO_SLOPES", "STABILIZERS", "fitted_stabilizer", "executed_tracker", "stabilizer_candidates", "auto_stabilizer", "default_strategy",
            "kind_strategy_options", "kind_tracker"]
 
 #: How the stabilising tracker's covariance is set: fitted to the demonstrations' residuals every refit
 #: with the kind's anchor (``calibrated``, :class:`models.poe.CalibratedTracker`), the same fit held at the
 #: floor at the goal (``goal-anchored``: the tracker holds the goal, docs/math.md §8), that fit with a
-#: looser slope (``goal-anchored-mid``, ``goal-anchored-loose``: :data:`SLOPE_FACTORS`), or the LQR's own
-#: (``fixed``); ``auto`` chooses among them every refit (:func:`auto_stabilizer`, the candidates of
-#: :func:`stabilizer_candidates`).
-STABILIZERS = ("auto", "calibrated", "goal-anchored", "goal-anchored-mid", "goal-anchored-loose", "fixed")
+#: looser slope (``goal-anchored-mid``, ``goal-anchored-loose``: :data:`SLOPE_FACTORS`), the goal-anchored
+#: fit loosened near the BGMM's data (``goal-anchored-local``: :class:`models.local_tracker.LocalTracker`),
+#: or the LQR's own (``fixed``); ``auto`` chooses among them every refit (:func:`auto_stabilizer`, the
+#: candidates of :func:`stabilizer_candidates`).
+STABILIZERS = ("auto", "calibrated", "goal-anchored", "goal-anchored-mid", "goal-anchored-loose", "goal-anchored-local",
+               "fixed")
 #: The goal-anchored fits' slope factors ``c`` (``Σ_s = (c a d² + b) I``): as tight at the goal, ``√c`` times
 #: the standard deviation away from it, so that the BGMM keeps more of the demonstrated motion where the
 #: tracker is not needed to reach the goal. Which one reproduces a motion best depends on the motion
@@ -29,6 +33,10 @@ SLOPE_FACTORS = {"goal-anchored": 1.0, "goal-anchored-mid": 2.0, "goal-anchored-
 AUTO_SLOPES = ("goal-anchored", "goal-anchored-loose")
 #: ``goal-anchored-loose``'s factor.
 LOOSE_SLOPE_FACTOR = SLOPE_FACTORS["goal-anchored-loose"]
+#: ``goal-anchored-local``'s inflation ``c``: at a demonstrated state the tracker's variance is ``1 + c = 16``
+#: times the goal-anchored one (4 times its standard deviation), the loose tracker's factor squared; with
+#: ``c = 3`` and ``c = 63`` the LASA shapes' reproduction was no better (docs/benchmarks.md).
+LOCAL_INFLATION = 15.0
 
 
 #: The default of a world without a planning model (on the Panda the paper's rule fell behind
@@ -70,13 +78,14 @@ def kind_tracker(base, defaults, anchor=_KIND, slope_factor: float = 1.0) -> Cal
                              slope_factor=slope_factor)
 
 
-def stabilizer_candidates(base, defaults, states, actions) -> dict:
-    """The trackers ``auto`` chooses among, fitted to ``(states, actions)``, in its order of preference:
-    ``calibrated`` (the kind's fit), ``goal-anchored`` (absent where the kind's fit already is),
-    ``goal-anchored-loose`` and ``fixed`` (``base``, the LQR's own). ``goal-anchored-mid`` is a setting
-    only: as a fifth candidate it changed the 2D layouts' choices without a measured gain there."""
-    names = ("calibrated", *AUTO_SLOPES, "fixed")
-    return {name: fitted_stabilizer(name, base, defaults, states, actions) for name in names
+def stabilizer_candidates(base, defaults, states, actions, policy) -> dict:
+    """The trackers ``auto`` chooses among, fitted to ``(states, actions)`` (and, for the local one, to the
+    fitted BGMM ``policy``), in its order of preference: ``calibrated`` (the kind's fit), ``goal-anchored``
+    (absent where the kind's fit already is), ``goal-anchored-loose``, ``goal-anchored-local`` and ``fixed``
+    (``base``, the LQR's own). ``goal-anchored-mid`` is a setting only: as a candidate it changed the 2D
+    layouts' choices without a measured gain there."""
+    names = ("calibrated", *AUTO_SLOPES, "goal-anchored-local", "fixed")
+    return {name: fitted_stabilizer(name, base, defaults, states, actions, policy) for name in names
             if not (name == "goal-anchored" and _calibrated_is_goal_anchored(base, defaults))}
 
 
@@ -85,12 +94,18 @@ def _calibrated_is_goal_anchored(base, defaults) -> bool:
     return kind_tracker(base, defaults).anchor == "floor"
 
 
-def fitted_stabilizer(name: str, base, defaults, states, actions):
-    """The tracker of the setting ``name`` (not ``auto``) fitted to ``(states, actions)``."""
+def fitted_stabilizer(name: str, base, defaults, states, actions, policy=None):
+    """The tracker of the setting ``name`` (not ``auto``) fitted to ``(states, actions)``; the local one
+    also to the fitted BGMM ``policy``."""
     if name == "fixed":
         return base
     if name == "calibrated":
         return kind_tracker(base, defaults).fit(states, actions)
+    if name == "goal-anchored-local":
+        if policy is None:
+            raise InvalidInputError("the goal-anchored-local tracker needs the fitted BGMM policy")
+        inner = kind_tracker(base, defaults, anchor="floor").fit(states, actions)
+        return LocalTracker.of_policy(inner, policy, LOCAL_INFLATION)
     return kind_tracker(base, defaults, anchor="floor", slope_factor=SLOPE_FACTORS[name]).fit(states, actions)
 
 
@@ -121,9 +136,10 @@ def auto_stabilizer(policy, trackers: dict, success, fidelity=None, n_starts: in
                                        kept.index(name))), rates, reproductions
 
 
-def executed_tracker(setting: str, base, defaults, states, actions, auto=None) -> tuple[str, object, dict, dict]:
-    """The executed policy's tracker under the stabilizer ``setting``, fitted to ``(states, actions)``:
-    ``(name, tracker, rates, reproductions)``.
+def executed_tracker(setting: str, base, defaults, states, actions, auto=None,
+                     policy=None) -> tuple[str, object, dict, dict]:
+    """The executed policy's tracker under the stabilizer ``setting``, fitted to ``(states, actions)`` (and to
+    the fitted BGMM ``policy``, which the local tracker needs): ``(name, tracker, rates, reproductions)``.
 
     With ``auto = (policy, success, fidelity, n_starts, goal_ball)`` (``setting == "auto"`` and a planning model),
     :func:`auto_stabilizer`'s choice among :func:`stabilizer_candidates` (its ``rates`` and
@@ -132,10 +148,10 @@ def executed_tracker(setting: str, base, defaults, states, actions, auto=None) -
     """
     if auto is not None:
         policy, success, fidelity, n_starts, goal_ball = auto
-        trackers = stabilizer_candidates(base, defaults, states, actions)
+        trackers = stabilizer_candidates(base, defaults, states, actions, policy)
         name, rates, reproductions = auto_stabilizer(policy, trackers, success, fidelity, n_starts, goal_ball)
         return name, trackers[name], rates, reproductions
     name = "calibrated" if setting == "auto" else setting
     if name == "goal-anchored" and _calibrated_is_goal_anchored(base, defaults):
         name = "calibrated"
-    return name, fitted_stabilizer(name, base, defaults, states, actions), {}, {}
+    return name, fitted_stabilizer(name, base, defaults, states, actions, policy), {}, {}

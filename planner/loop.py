@@ -230,7 +230,7 @@ class ActiveLearner(Monitors, Resumable):
         def choose_tracker(policy):
             return executed_tracker(self.stabilizer, self._base_tracker, self.world.defaults, states, actions,
                                     (policy, self._monitor_success, self._reproduction_of, len(self.monitor),
-                                     self.goal_ball) if auto else None)
+                                     self.goal_ball) if auto else None, policy)
 
         kept = refit(self.policy, fit_random_states(self.seed, self.fit_seeds if self.model is not None else 1),
                      states, actions, choose_tracker, self._monitor_success,

@@ -57,7 +57,8 @@ def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
     from models import ProductOfExperts
     from models.poe import CalibratedTracker
     from planner.fidelity import path_distance
-    from planner.kinds import SLOPE_FACTORS
+    from models.local_tracker import LocalTracker
+    from planner.kinds import LOCAL_INFLATION, SLOPE_FACTORS
 
     task = load_task(layout)
     learner = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, monitor_q=False)
@@ -66,6 +67,8 @@ def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
     trackers = {"calibrated": CalibratedTracker(base).fit(states, actions)}
     trackers.update({name: CalibratedTracker(base, anchor="floor", slope_factor=SLOPE_FACTORS[name]).fit(states, actions)
                      for name in ("goal-anchored", "goal-anchored-loose")})
+    trackers["goal-anchored-local"] = LocalTracker(trackers["goal-anchored"], learner.policy.predictive_.locations[:, :2],
+                                                   learner.policy.predictive_.scales[:, :2, :2], LOCAL_INFLATION)
     trackers["fixed"] = base
     rates, errors, reached = {}, {}, {}
     starts = np.array([d.start for d in learner.demonstrations])

@@ -85,6 +85,7 @@ def test_length_unit_conversions_round_trip_and_refuse_bad_units(demos):
 
 
 def test_the_exported_policy_is_the_executed_policy_in_the_task_files_units(tmp_path, base, demos):
+    from models.poe import ProductOfExperts
     from models.policy_file import load_policy
 
     s = SCALES[0]
@@ -94,8 +95,14 @@ def test_the_exported_policy_is_the_executed_policy_in_the_task_files_units(tmp_
                                  settings=SessionSettings(n_components=8, stabilizer=stabilizer))
         loaded = load_policy(session.export_policy())
         learner = session.learner()
-        x = np.random.default_rng(0).uniform(session.task.low, session.task.high, size=(50, 2))
+        rng = np.random.default_rng(0)
+        ball = learner.goal_ball  # the final approach: states inside it too
+        assert ball is not None and loaded.poe.goal_ball.radius == ball.radius
+        near = learner.world.units.to_task(ball.goal + ball.radius * rng.uniform(-0.7, 0.7, size=(50, 2)))
+        x = np.vstack([rng.uniform(session.task.low, session.task.high, size=(50, 2)), near])
         want = learner.world.units.to_task(learner.poe.predict(learner.world.units.to_model(x)))
+        assert not np.allclose(want, learner.world.units.to_task(
+            ProductOfExperts(learner.policy, learner.tracker).predict(learner.world.units.to_model(x))))
         assert loaded.stabilizer == learner.stabilizer_used == stabilizer
         assert loaded.length_unit == s
         assert np.allclose(loaded.predict(x), want, rtol=1e-12, atol=1e-12 * s)
@@ -115,3 +122,28 @@ def test_load_policy_names_the_problem(tmp_path):
     (tmp_path / "short.json").write_text('{"format": "active-bgmm-policy", "version": 1}', encoding="utf-8")
     with pytest.raises(InvalidInputError, match="missing field"):
         load_policy(tmp_path / "short.json")
+
+
+def test_the_guides_numpy_reading_of_the_exported_file_is_the_executed_policy(tmp_path, base, demos, monkeypatch):
+    """docs/guide.md's snippet, run on an exported file, gives load_policy's actions, in and out of the goal ball."""
+    import re
+    from pathlib import Path
+
+    from models.policy_file import load_policy
+
+    text = (Path(__file__).resolve().parents[3] / "docs" / "guide.md").read_text(encoding="utf-8")
+    code = re.search(r"from the JSON alone.*?```python\n(.*?)```", text, re.S).group(1)
+    path, files = _write(tmp_path / "g", base, demos, SCALES[0])
+    session = Session.create(tmp_path / "g" / "s", path, demos=files, settings=SessionSettings(n_components=8))
+    exported = session.export_policy()
+    loaded = load_policy(exported)
+    monkeypatch.chdir(exported.parent)
+    scope = {}
+    exec(code.replace('open("policy.json")', f"open({exported.name!r})"), scope)
+    ball, u = loaded.poe.goal_ball, loaded.length_unit
+    assert ball is not None
+    rng = np.random.default_rng(3)
+    x = np.vstack([rng.uniform(session.task.low, session.task.high, size=(20, 2)),
+                   u * (ball.goal + ball.radius * rng.uniform(-0.7, 0.7, size=(20, 2)))])
+    got = np.array([scope["action"](xi) for xi in x])
+    assert np.allclose(got, loaded.predict(x), rtol=1e-9, atol=1e-9 * u)
