@@ -32,7 +32,8 @@ Methods, each rolled out from a held-out demonstration's start with the task's `
 timeout) and per-axis speed clip:
 
 * ``executed``: the learner's executed policy ``learner.poe`` (the BGMM times the stabilising
-  tracker) rolled out in MuJoCo (:func:`rollout_executed`);
+  tracker ``auto`` chose, projected by the goal ball, docs/math.md §8) rolled out in MuJoCo
+  (:func:`rollout_executed`);
 * ``bgmm``: the BGMM's conditional mean ``E[u | x]`` alone, Euler-integrated
   ``x_{t+1} = x_t + dt u_t`` (:func:`bgmm_velocity`);
 * ``gmr``: ``gmr.GMM`` (EM, k-means++ initialisation, ``random_state = 0``) on the same

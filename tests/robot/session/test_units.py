@@ -90,7 +90,7 @@ def test_the_exported_policy_is_the_executed_policy_in_the_task_files_units(tmp_
 
     s = SCALES[0]
     path, files = _write(tmp_path / "e", base, demos, s)
-    for stabilizer in ("calibrated", "fixed"):
+    for stabilizer in ("calibrated", "goal-anchored-local", "fixed"):
         session = Session.create(tmp_path / "e" / stabilizer, path, demos=files,
                                  settings=SessionSettings(n_components=8, stabilizer=stabilizer))
         loaded = load_policy(session.export_policy())
@@ -134,14 +134,15 @@ def test_the_guides_numpy_reading_of_the_exported_file_is_the_executed_policy(tm
     text = (Path(__file__).resolve().parents[3] / "docs" / "guide.md").read_text(encoding="utf-8")
     code = re.search(r"from the JSON alone.*?```python\n(.*?)```", text, re.S).group(1)
     path, files = _write(tmp_path / "g", base, demos, SCALES[0])
-    session = Session.create(tmp_path / "g" / "s", path, demos=files, settings=SessionSettings(n_components=8))
+    session = Session.create(tmp_path / "g" / "s", path, demos=files,
+                             settings=SessionSettings(n_components=8, stabilizer="goal-anchored-local"))
     exported = session.export_policy()
     loaded = load_policy(exported)
     monkeypatch.chdir(exported.parent)
     scope = {}
     exec(code.replace('open("policy.json")', f"open({exported.name!r})"), scope)
     ball, u = loaded.poe.goal_ball, loaded.length_unit
-    assert ball is not None
+    assert ball is not None and loaded.poe.tracker.inflation > 0
     rng = np.random.default_rng(3)
     x = np.vstack([rng.uniform(session.task.low, session.task.high, size=(20, 2)),
                    u * (ball.goal + ball.radius * rng.uniform(-0.7, 0.7, size=(20, 2)))])
