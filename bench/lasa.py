@@ -282,6 +282,7 @@ def _run_shape(name: str, split: str, unit: str, seed: int, fit_seeds: int | Non
                 states_mm = path.states / f
                 rows.append({"shape": name, "unit": unit, "split": split, "fold": fold, "method": method,
                              "test_demo": j, "train_demos": list(train), "seed": seed, "n_components": fitted.n_components,
+                             "stabilizer": fitted.learner.stabilizer_used,
                              "steps": len(states_mm) - 1, "reason": path.reason, "fit_s": fit_s,
                              "rollout_s": seconds, **rollout_metrics(states_mm, demo, task_mm["tolerance"], STRIDE)})
                 paths.append({"method": method, "test_demo": j, "fold": fold, "states": states_mm})

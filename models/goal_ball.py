@@ -31,7 +31,7 @@ from .errors import InvalidInputError
 __all__ = ["GoalBall", "RADIUS_FRACTION", "RATE_QUANTILE"]
 
 #: The ball's radius as a fraction of the distance at which the nearest demonstrated sample moves away
-#: from the goal (the whole monotone region, fraction 1, bent the shapes' approaches: docs/benchmarks.md).
+#: from the goal (on the LASA shapes the whole monotone region, fraction 1, bent the demonstrated approaches).
 RADIUS_FRACTION = 1.0 / 3.0
 #: The approach rate κ: this quantile of the demonstrated rates in the ball.
 RATE_QUANTILE = 0.1

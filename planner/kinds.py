@@ -35,7 +35,7 @@ AUTO_SLOPES = ("goal-anchored", "goal-anchored-loose")
 LOOSE_SLOPE_FACTOR = SLOPE_FACTORS["goal-anchored-loose"]
 #: ``goal-anchored-local``'s inflation ``c``: at a demonstrated state the tracker's variance is ``1 + c = 16``
 #: times the goal-anchored one (4 times its standard deviation), the loose tracker's factor squared; with
-#: ``c = 3`` and ``c = 63`` the LASA shapes' reproduction was no better (docs/benchmarks.md).
+#: ``c = 3`` and ``c = 63`` the LASA shapes were reproduced no better.
 LOCAL_INFLATION = 15.0
 
 
