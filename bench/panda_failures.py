@@ -8,6 +8,11 @@ and the FCL clearance profile of the visited configurations (the smallest signed
 step, with its pair). Prints a table of failure modes and writes the rows as JSON:
 
     python bench/panda_failures.py --seed 0 --out /tmp/failures.json
+
+``--replay RUN.jsonl --strategy S --seed N [--rounds R]`` analyses a learning curve's model instead: the
+teacher demonstrates again from the served queries of that run's first ``R`` rounds (a query it cannot
+serve is skipped), and the executed policy is the loop's own (:class:`planner.loop.ActiveLearner` with the
+kind's defaults and the run's ``fit_seeds``) fitted on the initial and the replayed demonstrations.
 """
 
 from __future__ import annotations
@@ -52,6 +57,41 @@ def add_random_demonstrations(world, demos: list, count: int, rng: np.random.Gen
     return demos
 
 
+def _replayed_run(parser, args) -> list[dict]:
+    """The rows of the run to replay, by round (the parser's error when the log has none)."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    from lc_runs import read_rows
+
+    if not args.replay.is_file():
+        parser.error(f"no such file {args.replay}")
+    run = sorted((r for r in read_rows(args.replay) if r["strategy"] == args.strategy and r["seed"] == args.seed
+                  and r["layout"] == args.task), key=lambda r: r["round"])
+    if not run:
+        parser.error(f"{args.replay}: no run of {args.strategy!r} with seed {args.seed} on {args.task}")
+    return run
+
+
+def _replayed_policy(run: list[dict], args, world):
+    """The loop's executed policy after replaying the run's served queries (the module docstring)."""
+    from models.errors import ActiveBGMMError
+    from planner.loop import ActiveLearner
+
+    learner = ActiveLearner(world, strategy="random", seed=args.seed, fit_seeds=run[0].get("fit_seeds", 1))
+    rounds = len(run) - 1 if args.rounds is None else args.rounds  # the last row's queries were not demonstrated
+    demos = list(learner.demonstrations)
+    for r in run[:rounds]:
+        for q in r["queries"]:
+            try:
+                demos.append(world.demonstrate(np.asarray(q, dtype=float)))
+            except ActiveBGMMError as exc:
+                print(f"round {r['round']}: query skipped ({exc})")
+    learner = ActiveLearner(world, strategy="random", seed=args.seed, fit_seeds=run[0].get("fit_seeds", 1),
+                            demonstrations=demos)
+    print(f"replayed {len(demos)} demonstrations; the run's held-out success at round {rounds}: "
+          f"{next((r['success'] for r in run if r['round'] == rounds), None)}")
+    return learner.poe
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--task", default="panda_box")
@@ -63,7 +103,11 @@ def main(argv=None) -> int:
     p.add_argument("--stabilizer", choices=("fixed", "calibrated"), default="fixed")
     p.add_argument("--no-barrier", action="store_true", help="execute without the clearance barrier")
     p.add_argument("--barrier", default="", help="ClearanceBarrier.for_task options, e.g. reach=0.04,rate=0.2")
+    p.add_argument("--replay", type=Path, default=None, help="a learning-curve log whose run (--strategy, --seed) to replay")
+    p.add_argument("--strategy", default="visits", help="with --replay: the run's strategy")
+    p.add_argument("--rounds", type=int, default=None, help="with --replay: replay this many rounds (default: the run's)")
     args = p.parse_args(argv)
+    run = None if args.replay is None else _replayed_run(p, args)
     from models import BGMMPolicy, ProductOfExperts
     from planner.loop import kind_tracker
     from robot.panda.clearance_barrier import ClearanceBarrier
@@ -78,11 +122,14 @@ def main(argv=None) -> int:
     demos = [world.demonstrate(q) for q in world.initial_starts()]
     demos = [world.to_policy_space(d) for d in
              add_random_demonstrations(world, demos, len(demos) + args.random_demos, np.random.default_rng(args.seed))]
-    S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
-    tracker = world.stabilizer()
-    if args.stabilizer == "calibrated":
-        tracker = kind_tracker(tracker, world.defaults).fit(S, A)
-    policy = ProductOfExperts(BGMMPolicy(args.n_components, random_state=args.seed).fit(S, A), tracker)
+    if args.replay is not None:
+        policy = _replayed_policy(run, args, world)
+    else:
+        S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
+        tracker = world.stabilizer()
+        if args.stabilizer == "calibrated":
+            tracker = kind_tracker(tracker, world.defaults).fit(S, A)
+        policy = ProductOfExperts(BGMMPolicy(args.n_components, random_state=args.seed).fit(S, A), tracker)
     cw = world.collision
     margin = task.tolerances.collision_margin
     rows = []
