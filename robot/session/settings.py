@@ -105,8 +105,9 @@ class SessionSettings:
     batch: int = _int(defaults.BATCH, 1, 100, "demonstrations per round")
     stabilizer: str | None = _name(
         "the tracker's covariance (planner.kinds.STABILIZERS): fitted to the demonstrations, that fit held at "
-        "the goal (also loosened away from it), the LQR's own, or (auto) whichever the planning model predicts "
-        "to succeed more often", kind_default="the task kind's: the Panda's task space calibrated, else auto")
+        "the goal (also loosened away from it, or near the BGMM's data), the LQR's own, or (auto) the one that "
+        "reproduces the demonstrations best of those the planning model does not predict to succeed less often",
+        kind_default="the task kind's: the Panda's task space calibrated, else auto")
     stop_at: float = _float(defaults.STOP_AT, 0.0, 1.0, "threshold of the stopping rule on the predicted success",
                             open_lo=True)
     max_reproduction_error: float = _float(
