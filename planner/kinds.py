@@ -12,7 +12,7 @@ from models.poe import CalibratedTracker, ProductOfExperts
 
 from .strategies import DEFAULT_STRATEGY, STRATEGIES
 
-__all__ = ["DEFAULT_WITHOUT_MODEL", "LOCAL_INFLATION", "LOOSE_SLOPE_FACTOR", "SLOPE_FACTORS", "AUTO_SLOPES", "STABILIZERS", "fitted_stabilizer", "executed_tracker", "stabilizer_candidates", "auto_stabilizer", "default_strategy",
+__all__ = ["DEFAULT_WITHOUT_MODEL", "FIDELITY_GUARD", "LOCAL_INFLATION", "LOOSE_SLOPE_FACTOR", "SLOPE_FACTORS", "AUTO_SLOPES", "STABILIZERS", "fitted_stabilizer", "executed_tracker", "stabilizer_candidates", "auto_stabilizer", "default_strategy",
            "kind_strategy_options", "kind_tracker"]
 
 #: How the stabilising tracker's covariance is set: fitted to the demonstrations' residuals every refit
@@ -37,6 +37,10 @@ LOOSE_SLOPE_FACTOR = SLOPE_FACTORS["goal-anchored-loose"]
 #: times the goal-anchored one (4 times its standard deviation), the loose tracker's factor squared; with
 #: ``c = 3`` and ``c = 63`` the LASA shapes were reproduced no better.
 LOCAL_INFLATION = 15.0
+#: ``auto`` keeps no tracker whose reproduction error is above this many times the smallest, whatever its
+#: predicted success (on the LASA shapes a tracker the monitor preferred by more than two standard errors
+#: reproduced the demonstrations three times worse and missed held-out goals; 1.5 and 2 chose alike there).
+FIDELITY_GUARD = 2.0
 
 
 #: The default of a world without a planning model (on the Panda the paper's rule fell behind
@@ -117,21 +121,25 @@ def auto_stabilizer(policy, trackers: dict, success, fidelity=None, n_starts: in
     :class:`~planner.fidelity.Reproduction` (``fidelity(poe)``, from the demonstrations' starts) of the
     candidates kept. Every candidate's product carries ``goal_ball``.
 
-    The candidates whose predicted success is not resolved below the best's are kept: within two binomial
-    standard errors of it, and never less than one start's worth (``1 / n_starts``); of those, the one that
-    reaches the goal from the most demonstrations' starts and then reproduces the demonstrations best
-    (smallest mean error), so that goal reaching is never bought with fidelity (docs/math.md §8); ties
-    (or no ``fidelity``) keep the earlier candidate.
+    With ``fidelity``, a candidate whose reproduction error is above :data:`FIDELITY_GUARD` times the
+    smallest is not kept. Of the rest, those whose predicted success is not resolved below the best's are
+    kept: within two binomial standard errors of it, and never less than one start's worth
+    (``1 / n_starts``); of those, the one that reaches the goal from the most demonstrations' starts and
+    then reproduces the demonstrations best (smallest mean error), so that goal reaching is never bought
+    with fidelity (docs/math.md §8); ties (or no ``fidelity``) keep the earlier candidate.
     """
     poes = {name: ProductOfExperts(policy, tracker, goal_ball=goal_ball) for name, tracker in trackers.items()}
     rates = {name: float(success(poe)) for name, poe in poes.items()}
-    best = max(rates.values())
+    measured = {} if fidelity is None else {name: fidelity(poe) for name, poe in poes.items()}
+    least = min((r.error for r in measured.values()), default=0.0)
+    faithful = [name for name in poes if not measured or measured[name].error <= FIDELITY_GUARD * least + 1e-12]
+    best = max(rates[name] for name in faithful)
     n = max(int(n_starts), 1)
     margin = max(1.0 / n, 2.0 * float(np.sqrt(best * (1.0 - best) / n)))
-    kept = [name for name in poes if rates[name] >= best - margin - 1e-12]
-    if fidelity is None or len(kept) == 1:
+    kept = [name for name in faithful if rates[name] >= best - margin - 1e-12]
+    reproductions = {name: measured[name] for name in kept if name in measured}
+    if not reproductions:
         return kept[0], rates, {}
-    reproductions = {name: fidelity(poes[name]) for name in kept}
     return min(kept, key=lambda name: (-reproductions[name].reached_fraction, reproductions[name].error,
                                        kept.index(name))), rates, reproductions
 

@@ -78,8 +78,9 @@ def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
         out = learner.model.simulate(poe, starts, record=True)
         errors[name] = np.mean([path_distance(p, d.states) for p, d in zip(out.paths, learner.demonstrations)])
         reached[name] = float(np.mean(out.success))
-    n, top = len(learner.monitor), max(rates.values())
-    kept = [k for k in trackers if rates[k] >= top - max(1.0 / n, 2 * np.sqrt(top * (1 - top) / n)) - 1e-12]
+    faithful = [k for k in trackers if errors[k] <= 2.0 * min(errors.values()) + 1e-12]
+    n, top = len(learner.monitor), max(rates[k] for k in faithful)
+    kept = [k for k in faithful if rates[k] >= top - max(1.0 / n, 2 * np.sqrt(top * (1 - top) / n)) - 1e-12]
     best = min(kept, key=lambda k: (-reached[k], errors[k], kept.index(k)))
     assert learner.stabilizer_used == best
     assert learner.predicted_success() == pytest.approx(rates[best], abs=0.0)  # the monitor is the chosen one
@@ -96,18 +97,21 @@ def test_auto_stabilizer_keeps_the_tracker_the_planning_model_prefers(layout):
 
 
 def test_auto_stabilizer_rule_on_given_rates_and_errors():
-    """Within two binomial SE (at least one start) of the best predicted success, the most demonstrations'
-    starts reached, then the smallest reproduction error; fidelity is only measured for the candidates kept,
-    and every candidate's product carries the goal ball."""
+    """No candidate reproducing more than FIDELITY_GUARD times worse than the best; of the rest, within two
+    binomial SE (at least one start) of the best predicted success, the most demonstrations' starts reached,
+    then the smallest reproduction error; every candidate's product carries the goal ball."""
     from planner.fidelity import Reproduction
-    from planner.kinds import auto_stabilizer
+    from planner.kinds import FIDELITY_GUARD, auto_stabilizer
 
+    assert FIDELITY_GUARD == 2.0  # the numbers below are chosen round it
     trackers = {"a": "ta", "b": "tb", "c": "tc", "d": "td"}
     monitor = {"ta": 0.9, "tb": 0.85, "tc": 0.5, "td": 0.88}
-    repro = {"ta": Reproduction(np.array([0.2, 0.2]), np.array([True, True])),
-             "tb": Reproduction(np.array([0.1, 0.1]), np.array([True, False])),
-             "tc": Reproduction(np.array([0.01, 0.01]), np.array([True, True])),
-             "td": Reproduction(np.array([0.15, 0.15]), np.array([True, True]))}
+
+    def rep(error, *reached):
+        return Reproduction(np.array([error, error]), np.array(reached))
+
+    repro = {"ta": rep(0.2, True, True), "tb": rep(0.12, True, False), "tc": rep(0.11, True, True),
+             "td": rep(0.15, True, True)}
     asked, balls = [], []
     ball = object()
 
@@ -122,19 +126,26 @@ def test_auto_stabilizer_rule_on_given_rates_and_errors():
     # 10 starts: 2 SE of 0.9 is 0.19, so a, b and d are kept; b misses a goal, d reproduces better than a
     name, rates, kept = auto_stabilizer(None, trackers, success, fidelity, n_starts=10, goal_ball=ball)
     assert name == "d" and rates == {"a": 0.9, "b": 0.85, "c": 0.5, "d": 0.88} and set(kept) == {"a", "b", "d"}
-    assert sorted(asked) == ["ta", "tb", "td"]  # c is far below: never rolled out from the demonstrations
-    assert balls == [ball] * 4
+    assert sorted(asked) == ["ta", "tb", "tc", "td"] and balls == [ball] * 4
     # 10,000 starts: 2 SE is 0.006, only a is kept
     name, _, kept = auto_stabilizer(None, trackers, success, fidelity, n_starts=10_000)
-    assert name == "a" and kept == {}
+    assert name == "a" and set(kept) == {"a"}
     # a perfect best: the margin is one start's worth
     perfect = {"ta": 1.0, "tb": 0.5, "tc": 0.5, "td": 0.95}
     name, _, kept = auto_stabilizer(None, trackers, lambda poe: perfect[poe.tracker], fidelity, n_starts=10)
     assert name == "d" and set(kept) == {"a", "d"}
     name, _, kept = auto_stabilizer(None, trackers, lambda poe: perfect[poe.tracker], fidelity, n_starts=100)
-    assert name == "a" and kept == {}
-    name, _, kept = auto_stabilizer(None, trackers, success, None, n_starts=10)
-    assert name == "a" and kept == {}
+    assert name == "a" and set(kept) == {"a"}
+    # the guard: d predicts the most success but reproduces more than twice as badly as c
+    repro["td"] = rep(0.23, True, True)
+    monitor["td"] = 0.99
+    name, _, kept = auto_stabilizer(None, trackers, success, fidelity, n_starts=10)
+    assert name == "a" and set(kept) == {"a", "b"}
+    repro["td"] = rep(0.22, True, True)  # exactly twice: kept, and the best predicted success
+    name, _, kept = auto_stabilizer(None, trackers, success, fidelity, n_starts=10_000)
+    assert name == "d"
+    name, _, kept = auto_stabilizer(None, trackers, success, None, n_starts=10_000)
+    assert name == "d" and kept == {}
 
 
 def test_the_loose_tracker_is_the_goal_anchored_one_with_its_slope_scaled():
