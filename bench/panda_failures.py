@@ -71,14 +71,14 @@ def _replayed_run(parser, args) -> list[dict]:
     return run
 
 
-def _replayed_policy(run: list[dict], args, world):
-    """The loop's executed policy after replaying the run's served queries (the module docstring)."""
+def _replayed_policy(run: list[dict], args, world, initial: list):
+    """The loop's executed policy after replaying the run's served queries (the module docstring);
+    ``initial``: the teacher's demonstrations from the task's initial starts, as the loop takes them."""
     from models.errors import ActiveBGMMError
     from planner.loop import ActiveLearner
 
-    learner = ActiveLearner(world, strategy="random", seed=args.seed, fit_seeds=run[0].get("fit_seeds", 1))
     rounds = len(run) - 1 if args.rounds is None else args.rounds  # the last row's queries were not demonstrated
-    demos = list(learner.demonstrations)
+    demos = list(initial)
     for r in run[:rounds]:
         for q in r["queries"]:
             try:
@@ -107,6 +107,8 @@ def main(argv=None) -> int:
     p.add_argument("--strategy", default="visits", help="with --replay: the run's strategy")
     p.add_argument("--rounds", type=int, default=None, help="with --replay: replay this many rounds (default: the run's)")
     args = p.parse_args(argv)
+    if args.replay is not None and args.random_demos:
+        p.error("--random-demos and --replay: the replay's demonstrations are the run's")
     run = None if args.replay is None else _replayed_run(p, args)
     from models import BGMMPolicy, ProductOfExperts
     from planner.loop import kind_tracker
@@ -119,12 +121,12 @@ def main(argv=None) -> int:
     options = {k: float(v) for k, v in (kv.split("=") for kv in args.barrier.split(",") if kv)}
     world.barrier = None if args.no_barrier else ClearanceBarrier.for_task(task, world.collision, **options)
     held = world.held_out_starts()
-    demos = [world.demonstrate(q) for q in world.initial_starts()]
-    demos = [world.to_policy_space(d) for d in
-             add_random_demonstrations(world, demos, len(demos) + args.random_demos, np.random.default_rng(args.seed))]
+    initial = [world.demonstrate(q) for q in world.initial_starts()]
     if args.replay is not None:
-        policy = _replayed_policy(run, args, world)
+        policy = _replayed_policy(run, args, world, initial)
     else:
+        demos = [world.to_policy_space(d) for d in add_random_demonstrations(
+            world, initial, len(initial) + args.random_demos, np.random.default_rng(args.seed))]
         S, A = np.concatenate([d.states for d in demos]), np.concatenate([d.actions for d in demos])
         tracker = world.stabilizer()
         if args.stabilizer == "calibrated":

@@ -108,7 +108,7 @@ def fitted_stabilizer(name: str, base, defaults, states, actions, policy=None):
     if name == "goal-anchored-local":
         if policy is None:
             raise InvalidInputError("the goal-anchored-local tracker needs the fitted BGMM policy")
-        inner = kind_tracker(base, defaults, anchor="floor").fit(states, actions)
+        inner = fitted_stabilizer("goal-anchored", base, defaults, states, actions)
         return LocalTracker.of_policy(inner, policy, LOCAL_INFLATION)
     return kind_tracker(base, defaults, anchor="floor", slope_factor=SLOPE_FACTORS[name]).fit(states, actions)
 

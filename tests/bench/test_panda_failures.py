@@ -1,4 +1,5 @@
-"""``bench/panda_failures.py --replay`` refuses a missing log or a run it does not hold, by name, before any work."""
+"""``bench/panda_failures.py --replay`` refuses a missing log, a run it does not hold or added random
+demonstrations, by name, before any work."""
 
 from __future__ import annotations
 
@@ -23,3 +24,6 @@ def test_a_missing_log_or_run_is_refused_by_name(tmp_path, capsys):
     with pytest.raises(SystemExit):
         panda_failures.main(["--task", "panda_wide", "--replay", str(log), "--strategy", "visits"])
     assert "no run of 'visits' with seed 0 on panda_wide" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        panda_failures.main(["--task", "panda_wide", "--replay", str(log), "--strategy", "random", "--random-demos", "3"])
+    assert "--random-demos and --replay" in capsys.readouterr().err

@@ -124,6 +124,29 @@ def test_load_policy_names_the_problem(tmp_path):
         load_policy(tmp_path / "short.json")
 
 
+
+def test_load_policy_names_a_bad_goal_ball_or_local_inflation(tmp_path, base, demos):
+    import json
+
+    from models.policy_file import load_policy
+
+    path, files = _write(tmp_path / "b", base, demos, SCALES[0])
+    session = Session.create(tmp_path / "b" / "s", path, demos=files,
+                             settings=SessionSettings(n_components=8, stabilizer="goal-anchored-local"))
+    good = json.loads(session.export_policy().read_text(encoding="utf-8"))
+    cases = [({"goal_ball": {"goal": [0.0, 0.0, 0.0], "radius": 0.1, "rate": 1.0}}, "goal ball's goal"),
+             ({"goal_ball": {"goal": [0.0, 0.0], "radius": -0.1, "rate": 1.0}}, "goal ball radius"),
+             ({"goal_ball": {"goal": [0.0, 0.0], "radius": 0.1}}, "missing field"),
+             ({"tracker": good["tracker"] | {"local_inflation": -1.0}}, "inflation"),
+             ({"tracker": {"goal": good["tracker"]["goal"], "dt": good["tracker"]["dt"], "gain": good["tracker"]["gain"],
+                           "kind": "fixed", "covariance": [[1.0, 0.0], [0.0, 1.0]], "local_inflation": 15.0}},
+              "local_inflation needs a calibrated tracker")]
+    for i, (change, message) in enumerate(cases):
+        (tmp_path / f"c{i}.json").write_text(json.dumps(good | change), encoding="utf-8")
+        with pytest.raises(InvalidInputError, match=message):
+            load_policy(tmp_path / f"c{i}.json")
+
+
 def test_the_guides_numpy_reading_of_the_exported_file_is_the_executed_policy(tmp_path, base, demos, monkeypatch):
     """docs/guide.md's snippet, run on an exported file, gives load_policy's actions, in and out of the goal ball."""
     import re
