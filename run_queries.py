@@ -42,7 +42,7 @@ def rounds_done(folder: Path) -> int:
 
 #: The :class:`~robot.session.SessionSettings` fields that the flat run sets (flags of the same names).
 RUN_SETTINGS = ("seed", "batch", "stop_at", "stabilizer", "n_components", "q_components", "beta", "prune_dof",
-                "fit_seeds")
+                "fit_seeds", "fit_warm")
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -78,12 +78,10 @@ import contextlib
 import io
 import json
 import os
-import platform
 import sys
 import tempfile
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
@@ -95,6 +93,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # its metrics and repo
 from lasa_baselines import Path2D, euler_path, fit_gmr  # noqa: E402,F401
 from lasa_metrics import CURVE_POINTS, closest_point_error, dtw_distance, rollout_metrics, swept_area  # noqa: E402,F401
 from lasa_report import OURS, compare, figure, shape_means, table, targets  # noqa: E402,F401
+from provenance import provenance  # noqa: E402
 
 __all__ = ["Fitted", "fit", "rollout_executed", "bgmm_velocity", "SHAPES", "QUICK_SHAPES", "load_shape",
            "task_table", "dtw_distance", "closest_point_error", "swept_area", "run_shape", "main"]
@@ -376,10 +375,7 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(report)
     print(text)
 
-    summary = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
-                           "cores": os.cpu_count()},
-               "command": command, "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-               "wall_seconds": wall, "split": args.split, "shapes": shapes, "seeds": list(range(args.seeds)), "fit_seeds": args.fit_seeds,
+    summary = {**provenance(argv, __file__), "command": command, "wall_seconds": wall, "split": args.split, "shapes": shapes, "seeds": list(range(args.seeds)), "fit_seeds": args.fit_seeds,
                "choices": {"stride": STRIDE, "region_margin": REGION_MARGIN, "goal_tolerance": GOAL_TOLERANCE,
                            "speed_margin": SPEED_MARGIN, "time_factor": TIME_FACTOR, "curve_points": CURVE_POINTS,
                            "gmr_components": "the BGMM's kept components after pruning"},

@@ -3,6 +3,7 @@ differences, the monitor's correlations, and the figure (``bench/learning_curves
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -21,6 +22,7 @@ def summarise(rows: list[dict], file=None) -> dict:
     Rows of both splits are summarised apart, as ``"<layout> [dev]"`` and ``"<layout> [test]"``.
     """
     file = file or sys.stdout
+    check_paired(rows)
     if len(splits_of(rows)) > 1:
         rows = [r | {"layout": f"{r['layout']} [{r.get('split', 'dev')}]"} for r in rows]
     out: dict = {}
@@ -95,6 +97,29 @@ def summarise(rows: list[dict], file=None) -> dict:
                   file=file)
         out[layout] = layout_out
     return out
+
+
+def check_paired(rows: list[dict]) -> None:
+    """Refuse rows that claim to be paired but are not: the same layout, split, evaluator and seed must
+    have the same held-out starts and initial demonstrations (``held_out_sha``, ``initial_sha``) in every
+    strategy's run. A mismatch means runs of different code or package versions (the Panda's held-out
+    starts come from IPOPT's IK solutions, which move with the solver's version).
+
+    Raises:
+        ValueError: naming the layout, the seed and the two strategies whose rows differ.
+    """
+    seen: dict = {}
+    for r in rows:
+        key = (r["layout"], r.get("split", "dev"), r.get("evaluator"), json.dumps(r.get("mismatch"), sort_keys=True),
+               r["seed"])
+        for field in ("held_out_sha", "initial_sha"):
+            if r.get(field) is None:
+                continue
+            first = seen.setdefault(key + (field,), (r[field], r["strategy"]))
+            if first[0] != r[field]:
+                raise ValueError(
+                    f"{r['layout']} seed {r['seed']}: the rows of {first[1]!r} and {r['strategy']!r} have different "
+                    f"{field} ({first[0]} and {r[field]}): they are not paired (runs of other code or package versions)")
 
 
 def splits_of(rows: list[dict]) -> list[str]:

@@ -82,6 +82,7 @@ from lc_runs import (HELD_OUT_SEED, LAYOUTS, SPLITS, STRATEGIES, TEST_SEED, VALI
                      expand_layouts, generated_seed, held_out, iter_rounds, load_layout, panda_test_seed, parse_mismatch,
                      parse_spec, read_rows, run_one)
 from lc_summary import figure, first_reaching, paired, splits_of, summarise  # noqa: E402,F401
+from provenance import provenance  # noqa: E402
 
 #: The environment of every run's process on any backend (the same as this one's).
 WORKER_ENV = {k: os.environ[k] for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MUJOCO_GL")}
@@ -270,7 +271,7 @@ def main(argv=None) -> int:
     summary = summarise(rows) if rows else {}
     tmp = args.out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "split": args.split,
-                               "seconds": seconds,
+                               **provenance(argv, __file__), "seconds": seconds,
                                "backend": {"name": backend.name, "where": backend.describe(),
                                            "start_seconds": backend.start_seconds},
                                "summary": summary, "rows": rows, "failures": failures}, indent=1))

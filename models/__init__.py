@@ -14,6 +14,7 @@ from .errors import (
 from .covariances import PairwiseEigen, ScaledCovariances
 from .mixtures import GaussianMixture, StudentTMixture
 from .poe import CalibratedTracker, LinearTracker, ProductOfExperts
+from .posterior import VariationalPosterior
 
 __all__ = [
     "BGMMPolicy",
@@ -30,6 +31,7 @@ __all__ = [
     "LinearTracker",
     "CalibratedTracker",
     "ProductOfExperts",
+    "VariationalPosterior",
     "ActiveBGMMError",
     "InvalidInputError",
     "NotFittedError",

@@ -13,7 +13,6 @@ mixture of multivariate t's (Bishop, PRML eq. 10.81)::
 
 from __future__ import annotations
 
-import copy
 import inspect
 import warnings
 
@@ -26,6 +25,7 @@ from ._validation import as_2d
 from .conditioning import ConditionalTMixture, TMixtureConditioner
 from .errors import InvalidInputError, NotFittedError
 from .mixtures import StudentTMixture
+from .posterior import VariationalPosterior
 
 __all__ = ["BGMMPolicy", "predictive_from_sklearn"]
 
@@ -123,14 +123,15 @@ class BGMMPolicy:
         return f"BGMMPolicy(n_components={self.n_components}{fitted})"
 
     # -- fitting ------------------------------------------------------------------
-    def fit(self, states, actions, init: "BGMMPolicy | None" = None) -> "BGMMPolicy":
+    def fit(self, states, actions, init: "BGMMPolicy | VariationalPosterior | None" = None) -> "BGMMPolicy":
         """Fit on states ``(N, Dx)`` and actions ``(N, Du)``; returns ``self``.
 
         Args:
-            init: a fitted :class:`BGMMPolicy` with the same ``n_components`` and state and action
-                dimensions whose variational posterior starts the EM iterations (scikit-learn's
-                ``warm_start``), instead of k-means from ``random_state``: a refit on data that grew
-                by one demonstration then starts from the last fit's partition (docs/math.md §10).
+            init: a fitted :class:`BGMMPolicy`, or its :class:`~models.posterior.VariationalPosterior`,
+                with the same ``n_components`` and state and action dimensions, whose variational posterior
+                starts the EM iterations (scikit-learn's ``warm_start``), instead of k-means from
+                ``random_state``: a refit on data that grew by one demonstration then starts from the
+                last fit's partition (docs/math.md §10).
                 The priors are the new data's, as in a fit from scratch.
         """
         X = as_2d(states, "states")
@@ -140,11 +141,13 @@ class BGMMPolicy:
                 f"states and actions must have the same number of rows, got {X.shape[0]} and {U.shape[0]}"
             )
         if init is not None:
-            if not isinstance(init, BGMMPolicy) or not hasattr(init, "bgmm_"):
-                raise InvalidInputError(f"init must be a fitted BGMMPolicy, got {init!r}")
-            if (init.n_components, init.n_states_, init.n_actions_) != (self.n_components, X.shape[1], U.shape[1]):
+            if isinstance(init, BGMMPolicy):
+                init = VariationalPosterior.of(init)
+            if not isinstance(init, VariationalPosterior):
+                raise InvalidInputError(f"init must be a fitted BGMMPolicy or a VariationalPosterior, got {init!r}")
+            if (init.n_components, init.n_states, init.n_actions) != (self.n_components, X.shape[1], U.shape[1]):
                 raise InvalidInputError(
-                    f"init has {init.n_components} components on {init.n_states_} states and {init.n_actions_} "
+                    f"init has {init.n_components} components on {init.n_states} states and {init.n_actions} "
                     f"actions; this fit has {self.n_components} on {X.shape[1]} and {U.shape[1]}")
         if not isinstance(self.n_components, (int, np.integer)) or self.n_components < 1:
             raise InvalidInputError(f"n_components must be a positive integer, got {self.n_components!r}")
@@ -184,7 +187,7 @@ class BGMMPolicy:
         return self
 
     def _fit_sklearn(self, data: np.ndarray, dof_prior: float, reg_covar: float,
-                     covariance_prior, init: "BGMMPolicy | None" = None) -> BayesianGaussianMixture:
+                     covariance_prior, init: "VariationalPosterior | None" = None) -> BayesianGaussianMixture:
         bgmm = BayesianGaussianMixture(
             n_components=self.n_components,
             covariance_type="full",
@@ -202,9 +205,7 @@ class BGMMPolicy:
             random_state=self.random_state,
         )
         if init is not None:  # start EM from init's variational posterior (sklearn skips its initialisation)
-            for name in ("weight_concentration_", "mean_precision_", "means_", "degrees_of_freedom_",
-                         "covariances_", "precisions_cholesky_", "converged_", "lower_bound_"):
-                setattr(bgmm, name, copy.deepcopy(getattr(init.bgmm_, name)))
+            init.set_on(bgmm)
             bgmm.warm_start = True
         # The matrices are tiny: BLAS threads only add contention (5x slower on 2 busy cores).
         with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):

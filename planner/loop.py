@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import time
 from typing import Callable
 
@@ -73,8 +72,10 @@ class ActiveLearner(Monitors, Resumable):
         fit_warm: each refit also fits the BGMM warm-started from the last kept fit
             (:func:`planner.refit.refit` ``previous``), kept when the monitor predicts it strictly better
             (default ``world.defaults["fit_warm"]``, else :data:`~planner.defaults.FIT_WARM`). Needs a
-            planning model. A learner with it is not resumable from :meth:`state` (its fit depends on
-            the fits before it, which the state does not hold).
+            planning model.
+        warm_fit: with ``fit_warm``, the ``"fit_warm"`` entry of the :meth:`state` this learner continues:
+            its first fit is then warm-started as that learner's chain of fits would be
+            (:meth:`~planner.resume.Resumable.warm_start`).
         demonstrations: the initial demonstrations (e.g. recorded ones read from
             files); default: the world's teacher demonstrates from ``world.initial_starts()``.
     """
@@ -103,6 +104,7 @@ class ActiveLearner(Monitors, Resumable):
         demonstrations: list | None = None,
         fit_seeds: int | None = None,
         fit_warm: bool | None = None,
+        warm_fit: dict | None = None,
     ):
         if strategy is None:
             strategy = default_strategy(world)
@@ -147,11 +149,7 @@ class ActiveLearner(Monitors, Resumable):
         self.evaluate = world.success_rate if evaluate is None else evaluate
         self.monitor_q = bool(monitor_q)
         self.fit_seeds = int(fit_seeds)
-        fit_warm = defaults.get("fit_warm", FIT_WARM) if fit_warm is None else fit_warm
-        if not isinstance(fit_warm, (bool, np.bool_)):
-            raise InvalidInputError(f"fit_warm must be true or false, got {fit_warm!r}")
-        self.fit_warm = bool(fit_warm) and self.model is not None
-        self._previous_fit = None  # the last kept fit, the warm start of the next refit (fit_warm)
+        self._init_fit_warm(defaults.get("fit_warm", FIT_WARM) if fit_warm is None else fit_warm, warm_fit)
         self.rng = np.random.default_rng([self.seed, 7])
         self.monitor = None
         if self.model is not None:
@@ -232,11 +230,10 @@ class ActiveLearner(Monitors, Resumable):
                                     (policy, self._monitor_success, self._reproduction_of, len(self.monitor),
                                      self.goal_ball) if auto else None, policy)
 
+        warm = self.warm_start(states, actions)
         kept = refit(self.policy, fit_random_states(self.seed, self.fit_seeds if self.model is not None else 1),
-                     states, actions, choose_tracker, self._monitor_success,
-                     previous=self._previous_fit if self.fit_warm else None, goal_ball=self.goal_ball)
-        if self.fit_warm:
-            self._previous_fit = copy.deepcopy(self.policy)
+                     states, actions, choose_tracker, self._monitor_success, previous=warm, goal_ball=self.goal_ball)
+        self._keep_fit(warm, states, actions)
         self.stabilizer_used, self.tracker = kept.stabilizer, kept.tracker
         self._monitor_rate = kept.monitor  # the monitors of this fit (None: computed on first use)
         self._reproduction = kept.reproduction

@@ -31,14 +31,15 @@ def fit_random_states(seed: int, n: int) -> list[int]:
 
 
 def refit(policy: BGMMPolicy, random_states: list[int], states, actions, choose_tracker: Callable,
-          monitor: Callable, previous: BGMMPolicy | None = None, goal_ball=None) -> Refit:
+          monitor: Callable, previous=None, goal_ball=None) -> Refit:
     """Fit ``policy`` on ``(states, actions)``; with several ``random_states``, fit a copy from each and keep,
     in ``policy`` itself (the object a query problem holds), the fit whose executed policy has the highest
     ``monitor(poe)``, the earliest on ties.
 
     ``choose_tracker(policy) -> (name, tracker, rates, reproductions)`` is the executed tracker's choice
     (:func:`~planner.kinds.executed_tracker`); its ``rates[name]``, when present, is that fit's monitor.
-    ``previous`` (a fitted policy, the last refit's kept fit): one more candidate, fitted from it
+    ``previous`` (the last refit's kept fit, a fitted policy or its
+    :class:`~models.posterior.VariationalPosterior`): one more candidate, fitted from it
     (:meth:`BGMMPolicy.fit` ``init``, a warm start) after the fresh ones, kept only when the monitor
     predicts it strictly better (docs/math.md §10). ``goal_ball``: the executed products' (their monitor,
     where ``choose_tracker`` gives none).

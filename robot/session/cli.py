@@ -17,7 +17,7 @@ def _fmt(x) -> str:
 
 #: The :class:`~robot.session.SessionSettings` fields that ``session create`` sets (flags of the same names).
 CREATE_SETTINGS = ("seed", "strategy", "n_components", "q_components", "beta", "prune_dof", "stabilizer", "stop_at",
-                   "max_reproduction_error", "tolerance", "fit_seeds")
+                   "max_reproduction_error", "tolerance", "fit_seeds", "fit_warm")
 
 
 def session_parser() -> argparse.ArgumentParser:

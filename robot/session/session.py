@@ -249,12 +249,14 @@ class Session(SimulatedRuns):
                                      reached=False, info={"source": entry["source"], "file": entry["file"]}))
         return out
 
-    def learner(self, jobs: int | None = None):
-        """An :class:`~planner.loop.ActiveLearner` fitted on the session's demonstrations (no round restored)."""
-        demos = self.demonstrations()
+    def learner(self, jobs: int | None = None, state: dict | None = None, extra: list = ()):
+        """An :class:`~planner.loop.ActiveLearner` fitted on the session's demonstrations and ``extra`` ones
+        (no round restored), its fit continuing the warm-started fits of ``state`` (default: the last round's)."""
+        demos, rounds = self.demonstrations() + list(extra), self._manifest["rounds"]
         if not demos:
             raise SessionError(f"{self.folder}: the session holds no demonstrations yet; add one first")
-        return self.settings.learner(self.task, demonstrations=demos, jobs=jobs)
+        state = (rounds[-1]["state"] if rounds else None) if state is None else state
+        return self.settings.learner(self.task, demonstrations=demos, jobs=jobs, state=state)
 
     # ------------------------------------------------------------------ operations
 
@@ -289,7 +291,7 @@ class Session(SimulatedRuns):
         manifest = self.manifest
         self._write_demos(records, manifest["demonstrations"])
         # refit on everything (cheap: the query planner is not built) for the monitor
-        learner = self.settings.learner(self.task, demonstrations=self.demonstrations() + [r.demonstration for r in records])
+        learner = self.learner(extra=[r.demonstration for r in records])
         monitor = learner.predicted_success()
         manifest["monitor"] = {"n_demos": len(manifest["demonstrations"]), "predicted_success": monitor,
                                "would_stop": learner.would_stop(monitor),
@@ -317,7 +319,7 @@ class Session(SimulatedRuns):
         replace = bool(rounds) and rounds[-1]["n_demos"] == n
         index = len(rounds) - 1 if replace else len(rounds)
         base = rounds[index - 1]["state"] if index > 0 else None
-        learner = self.learner(jobs=jobs)
+        learner = self.learner(jobs=jobs, state=base or {})
         if base is not None:
             learner.restore(base)
         monitor = learner.observe_monitor()

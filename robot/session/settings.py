@@ -62,6 +62,12 @@ def _float(default: float, lo: float, hi: float, help: str, *, open_lo: bool = F
     return field(default=default, metadata={"type": float, "range": (lo, hi), "open_lo": open_lo, "help": help})
 
 
+def _flag(help: str) -> Any:
+    """A field holding ``True``, ``False`` or ``None`` (the task kind's choice, the default): ``--NAME`` and
+    ``--no-NAME`` on the command line."""
+    return field(default=None, metadata={"type": bool, "range": None, "help": help})
+
+
 def _name(help: str, metavar: str = "NAME", kind_default: str = KIND_DEFAULT) -> Any:
     """A field holding a name (checked by :meth:`SessionSettings.__post_init__`), ``None`` (the task kind's
     choice, ``kind_default`` says which) by default."""
@@ -94,6 +100,8 @@ class SessionSettings:
             the task's length unit (a 2D task's: half the region's largest side), ``[0, 1e3]``.
         fit_seeds: BGMM initialisations per refit, the one the monitor predicts best kept, 1..20
             (``None``: the task kind's, :data:`planner.defaults.FIT_SEEDS` unless the kind sets one).
+        fit_warm: whether each refit also tries a fit warm-started from the last kept one (``None``: the
+            task kind's, :data:`planner.defaults.FIT_WARM` unless the kind sets one).
     """
 
     seed: int = _int(defaults.SEED, 0, MAX_SEED, "seeds the BGMM, the planner and the strategy's draws")
@@ -123,6 +131,8 @@ class SessionSettings:
                               "units of the task's length unit (a 2D task's: half the region's largest side)")
     fit_seeds: int | None = _int(None, 1, 20, "BGMM initialisations per refit; the fit whose executed policy the "
                                  "planning model predicts to succeed most often is kept")
+    fit_warm: bool | None = _flag("each refit also tries a fit warm-started from the last kept one, kept when the "
+                                  "planning model predicts it to succeed more often")
 
     def __post_init__(self) -> None:
         from planner.kinds import STABILIZERS
@@ -131,6 +141,8 @@ class SessionSettings:
         set_ = object.__setattr__
         for f in fields(self):
             value, bounds = getattr(self, f.name), f.metadata["range"]
+            if f.metadata["type"] is bool and not (value is None or isinstance(value, bool)):
+                raise _invalid(f"{f.name} must be true or false, got {value!r}")
             if bounds is None or (value is None and f.default is None):
                 continue
             if f.metadata["type"] is int:
@@ -154,7 +166,8 @@ class SessionSettings:
             raise _invalid(f"unknown settings {sorted(unknown)} (known: {', '.join(sorted(known))})")
         return cls(**data)
 
-    def learner(self, task: Any, *, demonstrations: list | None = None, jobs: int | None = None):
+    def learner(self, task: Any, *, demonstrations: list | None = None, jobs: int | None = None,
+                state: dict | None = None):
         """The :class:`~planner.loop.ActiveLearner` of these settings on ``task``'s simulated world.
 
         Args:
@@ -162,6 +175,9 @@ class SessionSettings:
                 world's, :attr:`robot.units.LengthUnit.demonstration_to_model`; default: the world's
                 teacher demonstrates from the task's starts).
             jobs: cores of the planner (results do not depend on it).
+            state: the :meth:`~planner.loop.ActiveLearner.state` of the learner this one continues: with
+                ``fit_warm``, its fit is warm-started as that learner's chain of fits would be (the state's
+                rounds are restored by the caller).
         """
         from planner.loop import ActiveLearner
         from robot.registry import make_world
@@ -185,7 +201,17 @@ class SessionSettings:
             policy_options={"prune_dof": self.prune_dof},
             demonstrations=demonstrations,
             fit_seeds=self.fit_seeds,
+            fit_warm=self.fit_warm,
+            warm_fit=_warm_fit(world, self.fit_warm, state),
         )
+
+
+def _warm_fit(world: Any, fit_warm: bool | None, state: dict | None) -> dict | None:
+    """The chain of warm-started fits a learner of ``fit_warm`` continues from ``state`` (``None``: none)."""
+    if state is None or "fit_warm" not in state:
+        return None
+    on = world.defaults.get("fit_warm", defaults.FIT_WARM) if fit_warm is None else fit_warm
+    return state["fit_warm"] if on and world.planning_model is not None else None
 
 
 def flag_name(field_name: str) -> str:
@@ -226,6 +252,9 @@ def add_settings_arguments(parser: argparse.ArgumentParser | Any, fields: Iterab
     for f in _fields(fields):
         kwargs: dict[str, Any] = {"type": f.metadata["type"], "default": f.default,
                                   "help": _help(f, (help or {}).get(f.name))}
+        if f.metadata["type"] is bool:
+            del kwargs["type"]
+            kwargs["action"] = argparse.BooleanOptionalAction
         if "metavar" in f.metadata:
             kwargs["metavar"] = f.metadata["metavar"]
         parser.add_argument(flag_name(f.name), **kwargs)

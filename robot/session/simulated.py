@@ -63,7 +63,7 @@ class SimulatedRuns:
             raise SessionError(f"{self.folder}: has rounds of a person's session; continue it with 'session next'")
         if rounds and not rounds[-1]["demonstrated"]:
             rounds = rounds[:-1]
-        learner = self.learner(jobs=jobs)
+        learner = self.learner(jobs=jobs, state=rounds[-1]["state"] if rounds else {})
         if rounds:
             learner.restore(rounds[-1]["state"])
             teacher = getattr(learner.world, "teacher", None)

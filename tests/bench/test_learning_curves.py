@@ -45,6 +45,11 @@ def test_reduced_run_is_paired_and_summarised(tmp_path, capsys):
     summ = data["summary"]["reach2d"]
     d = summ["paired_to_random"]["visits"]
     assert d[0] == [0.0, 0.0] and len(d) == 3
+    assert data["machine"]["packages"]["casadi"] and data["code"] and data["command"].endswith("--out " + str(out))
+    # rows that are not paired (another run's held-out starts under the same seed) are refused by name
+    other = [r | {"held_out_sha": "0" * 16} if r["strategy"] == "random" else r for r in rows]
+    with pytest.raises(ValueError, match="reach2d seed 0: the rows of 'visits' and 'random' have different held_out_sha"):
+        lc.summarise(other)
 
 
 def test_same_seed_gives_the_same_curve(tmp_path):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -126,15 +128,36 @@ def test_refit_keeps_the_warm_start_only_when_the_monitor_predicts_it_strictly_b
     assert seen == [False, True]
 
 
-def test_a_learner_with_warm_fits_keeps_its_last_fit_and_refuses_to_be_resumed():
-    task = load_task("reach2d")
-    learner = ActiveLearner(Point2DWorld(task), strategy="random", seed=0, fit_warm=True, monitor_starts=30,
-                            evaluate=lambda p: 0.0)
-    assert learner.fit_warm and learner._previous_fit is not learner.policy
+def test_a_learner_continued_from_its_state_repeats_the_chain_of_warm_fits_bit_for_bit():
+    task = load_task("reach2d_maze")  # where the first refit keeps its warm-started fit
+    kw = dict(strategy="random", seed=0, fit_warm=True, monitor_starts=30, evaluate=lambda p: 0.0)
+    world = Point2DWorld(task)
+    a = ActiveLearner(world, **kw)
+    assert a.fit_warm and a.warm_start(*a._data()) is None  # the first fit: nothing to start from
     grid = np.random.default_rng(2).uniform(-1, 1, size=(20, 2))
-    np.testing.assert_array_equal(learner._previous_fit.predict(grid), learner.policy.predict(grid))
-    with pytest.raises(InvalidInputError, match="not resumable"):
-        learner.state()
+    starts = a._random_starts(np.random.default_rng(5), 2)
+    a.add_demonstrations([world.demonstrate(starts[0])])
+    assert a.policy.bgmm_.warm_start  # the kept fit is the warm-started one
+    first = a.policy.predict(grid)
+    state = json.loads(json.dumps(a.state()))  # through JSON, as a session stores it
+    assert state["fit_warm"]["warm_start"] is not None
+    b = ActiveLearner(Point2DWorld(task), demonstrations=list(a.demonstrations), warm_fit=state["fit_warm"], **kw)
+    b.restore(state)
+    np.testing.assert_array_equal(b.policy.predict(grid), first)
+    assert b.stabilizer_used == a.stabilizer_used
+    demo = world.demonstrate(starts[1])
+    a.add_demonstrations([demo])
+    b.add_demonstrations([demo])
+    np.testing.assert_array_equal(b.policy.predict(grid), a.policy.predict(grid))
+    # a continued learner built without the chain fits differently: its restore is refused by name
+    c = ActiveLearner(Point2DWorld(task), demonstrations=list(b.demonstrations[:-1]), **kw)
+    assert not np.array_equal(c.policy.predict(grid), first)
+    with pytest.raises(InvalidInputError, match="warm_fit"):
+        c.restore(state)
     assert ActiveLearner(Point2DWorld(task), strategy="random", seed=0, monitor_starts=30).fit_warm is False
     with pytest.raises(InvalidInputError, match="fit_warm"):
         ActiveLearner(Point2DWorld(task), strategy="random", fit_warm=1)
+    with pytest.raises(InvalidInputError, match="needs fit_warm"):
+        ActiveLearner(Point2DWorld(task), strategy="random", warm_fit=state["fit_warm"])
+    with pytest.raises(InvalidInputError, match="keys kept, data, warm_start"):
+        ActiveLearner(Point2DWorld(task), **(kw | {"warm_fit": {"kept": None}}))

@@ -141,6 +141,31 @@ def test_session_round_trip_reproduces_the_simulated_loop(tmp_path, simulated):
     assert policy["n_demos"] == 3 and np.isclose(sum(policy["predictive"]["weights"]), 1.0)
 
 
+def test_a_session_with_warm_fits_repeats_the_simulated_loops_chain_of_fits(tmp_path):
+    """With fit_warm every command continues the last round's chain of warm-started fits: the session asks
+    for the loop's queries, round by round (on the maze, where the warm-started fits are kept)."""
+    task = load_task("reach2d_maze")
+    learner = ActiveLearner(Point2DWorld(task, seed=0), strategy="coverage", seed=0, n_queries=3, fit_warm=True,
+                            **FAST)
+    queries = [r.query for r in learner.run(2)]
+    assert learner.policy.bgmm_.warm_start  # the last kept fit is a warm-started one
+    demos = []
+    for i, d in enumerate(learner.demonstrations):
+        demos.append(tmp_path / f"d{i}.npz")
+        demos[-1].write_bytes(npz_bytes(d.states, d.actions))
+    n_init = len(learner.demonstrations) - 2
+    Session.create(tmp_path / "s", "reach2d_maze", demos=demos[:n_init],
+                       settings=SessionSettings(strategy="coverage", fit_warm=True, **FAST))
+    for r in range(3):
+        assert list(Session.load(tmp_path / "s").next_queries(1, figure=False).queries[0]) == queries[r], r
+        if r < 2:
+            Session.load(tmp_path / "s").add_files([demos[n_init + r]])
+    assert "fit_warm" in Session.load(tmp_path / "s").manifest["rounds"][-1]["state"]
+    # the export refits the last round's data: the chain's warm start of that round, the loop's fit exactly
+    exported = json.loads(Session.load(tmp_path / "s").export_policy().read_text())
+    assert np.array_equal(exported["predictive"]["locations"], learner.policy.predictive_.locations)
+
+
 def test_add_demonstration_from_code_and_tampering_is_detected(tmp_path, simulated):
     learner, _ = simulated
     s = Session.create(tmp_path / "s", "reach2d", demonstrations=learner.demonstrations[:2],

@@ -46,9 +46,10 @@ def test_every_settings_flag_defaults_to_the_fields_default(parser, names, own):
     assert set(actions) & set(FIELDS) == set(names) | own  # every other flag named like a setting is one
     for name in names:
         action = actions[name]
-        assert action.option_strings == [flag_name(name)]
+        flag = FIELDS[name].metadata["type"] is bool  # --NAME / --no-NAME
+        assert action.option_strings == [flag_name(name)] + ([flag_name(name).replace("--", "--no-")] if flag else [])
         assert action.default == FIELDS[name].default, name
-        assert action.type is FIELDS[name].metadata["type"], name
+        assert action.type is (None if flag else FIELDS[name].metadata["type"]), name
         default = "the task kind's" if FIELDS[name].default is None else f"{FIELDS[name].default:g}"
         assert f"(default {default})" in action.help or f"(default: {default}" in action.help, action.help
 
@@ -83,7 +84,7 @@ def test_the_values_repeated_in_modules_owned_elsewhere_agree():
 def test_every_field_has_a_help_text_and_a_check():
     for f in fields(SessionSettings):
         assert f.metadata["help"], f.name
-        assert f.metadata["type"] in (int, float, str), f.name
+        assert f.metadata["type"] in (int, float, str, bool), f.name
 
 
 @pytest.mark.parametrize("field, value, message", [
@@ -97,6 +98,8 @@ def test_every_field_has_a_help_text_and_a_check():
     ("strategy", "bogus", "unknown strategy 'bogus'"),
     ("fit_seeds", 0, "fit_seeds must be in [1, 20], got 0"),
     ("fit_seeds", 21, "fit_seeds must be in [1, 20], got 21"),
+    ("fit_warm", 1, "fit_warm must be true or false, got 1"),
+    ("fit_warm", "yes", "fit_warm must be true or false, got 'yes'"),
 ])
 def test_each_field_is_range_checked(field, value, message):
     with pytest.raises(InvalidInputError, match=message.replace("(", r"\(").replace(")", r"\)")
@@ -119,6 +122,13 @@ def test_settings_from_args_names_the_flag_and_keeps_the_other_defaults():
         settings_from_args(p.parse_args(["--max-reproduction-error", "0"]), ("stop_at", "max_reproduction_error"))
     with pytest.raises(KeyError, match="no setting 'stop'"):
         add_settings_arguments(p, ("stop",))
+
+
+def test_the_fit_warm_flag_sets_true_false_or_leaves_the_kinds():
+    p = argparse.ArgumentParser()
+    add_settings_arguments(p, ("fit_warm",))
+    for argv, want in (([], None), (["--fit-warm"], True), (["--no-fit-warm"], False)):
+        assert settings_from_args(p.parse_args(argv), ("fit_warm",)).fit_warm is want
 
 
 def test_the_strategy_flag_lists_every_strategy():
