@@ -79,6 +79,17 @@ def load_layout(name: str, table: dict | None = None):
     return load_task(name)
 
 
+def refit_settings(task, fit_seeds: int | None, fit_warm: bool | None) -> dict:
+    """A run's ``fit_seeds`` and ``fit_warm``: the given ones, else the task kind's (what the learner uses and
+    its rows record, so that ``--resume`` finds a run whether its settings were given or the defaults)."""
+    from planner.defaults import FIT_SEEDS, FIT_WARM
+    from robot.registry import task_defaults
+
+    kind = task_defaults(task)
+    return {"fit_seeds": kind.get("fit_seeds", FIT_SEEDS) if fit_seeds is None else fit_seeds,
+            "fit_warm": bool(kind.get("fit_warm", FIT_WARM) if fit_warm is None else fit_warm)}
+
+
 def parse_mismatch(parser, spec: str | None) -> dict | None:
     """``--mismatch``'s ``key=value`` pairs as a ``[simulator]`` table (checked by the task parser)."""
     if not spec:
@@ -203,7 +214,7 @@ def iter_rounds(job: dict) -> Iterator[dict]:
             "stabilizer": job.get("stabilizer") or "default", "n_components": job.get("n_components"),
             **({"mismatch": job["mismatch"]} if job.get("mismatch") else {}),
             "fit_seeds": learner.fit_seeds,  # the effective one (rows before the field: 1)
-            **({"fit_warm": True} if job.get("fit_warm") else {}),
+            **({"fit_warm": True} if learner.fit_warm else {}),  # the effective one (rows without it: no warm)
             "held_out_sha": hashlib.sha256(starts.tobytes()).hexdigest()[:16],
             "initial_sha": hashlib.sha256(np.concatenate([d.states for d in learner.demonstrations]).tobytes()).hexdigest()[:16]}
     t0 = time.perf_counter()

@@ -80,7 +80,7 @@ for _path in (ROOT, ROOT / "bench"):
 from sweep_backends import BACKENDS, RoundFinished, RunFailed, SweepBackend, make_backend  # noqa: E402
 from lc_runs import (HELD_OUT_SEED, LAYOUTS, SPLITS, STRATEGIES, TEST_SEED, VALIDATION_SEED, evaluator,  # noqa: E402,F401
                      expand_layouts, generated_seed, held_out, iter_rounds, load_layout, panda_test_seed, parse_mismatch,
-                     parse_spec, read_rows, run_one)
+                     parse_spec, read_rows, refit_settings, run_one)
 from lc_summary import figure, first_reaching, paired, splits_of, summarise  # noqa: E402,F401
 from provenance import provenance  # noqa: E402
 
@@ -164,8 +164,9 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=1)
     p.add_argument("--evaluator", choices=("model", "mujoco"), default="model")
     p.add_argument("--n-components", type=int, default=None, help="BGMM components (default: the task kind's)")
-    p.add_argument("--fit-warm", action="store_true",
-                   help="each refit also tries a fit warm-started from the last kept one (rows record fit_warm)")
+    p.add_argument("--fit-warm", action=argparse.BooleanOptionalAction, default=None,
+                   help="each refit also tries a fit warm-started from the last kept one (default: the task kind's; "
+                        "rows record the one used)")
     p.add_argument("--fit-seeds", type=int, default=None,
                    help="BGMM initialisations per refit, the monitor's best kept (default: the task kind's; every "
                         "row records the one used)")
@@ -238,13 +239,13 @@ def main(argv=None) -> int:
         p.error(f"--layouts: {exc}")
     # a generated layout is drawn once here and sent to the runs as its table
     tables = {l: load_layout(l).to_dict() for l in layouts if generated_seed(l) is not None}
+    refits = {l: refit_settings(load_layout(l, tables.get(l)), args.fit_seeds, args.fit_warm) for l in layouts}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     log = args.out.with_suffix(".jsonl")
     jobs = [dict(layout=l, strategy=s, seed=sd, rounds=args.rounds, held_out=args.held_out, batch=args.batch,
                  evaluator=args.evaluator, stabilizer=args.stabilizer, oracle_candidates=args.oracle_candidates,
                  monitor_q=args.monitor_q, n_components=args.n_components, planner_jobs=args.planner_jobs,
-                 **({"fit_seeds": args.fit_seeds} if args.fit_seeds is not None else {}),
-                 **({"fit_warm": True} if args.fit_warm else {}),
+                 **refits[l],
                  mismatch=mismatch, split=args.split, **({"task": tables[l]} if l in tables else {}))
             for l in layouts for sd in range(args.first_seed, args.first_seed + args.seeds)
             for s in strategies]

@@ -42,6 +42,12 @@ class World:
     defaults: Mapping
     planning_model: Callable[[], PlanningModel] | None = None
 
+    @classmethod
+    def defaults_for(cls, task) -> Mapping:
+        """The :attr:`defaults` a world of this kind has on ``task``, without building it (a kind whose
+        settings depend on the task, e.g. on its policy space, overrides this)."""
+        return cls.defaults
+
     def query_problem(self, policy: BGMMPolicy, **options) -> Problem:
         """The task's query problem for ``policy`` (``options``: e.g. ``beta``)."""
         raise NotImplementedError

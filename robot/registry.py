@@ -32,6 +32,7 @@ __all__ = [
     "planner_defaults",
     "query_figure",
     "resolve",
+    "task_defaults",
     "task_figures",
     "task_kind",
 ]
@@ -99,6 +100,11 @@ def make_world(task: Any, seed: int = 0) -> Any:
 def defaults(kind: str) -> dict:
     """The BGMM and planner defaults of a task kind (its world class's ``defaults``)."""
     return resolve(task_kind(kind).world).defaults
+
+
+def task_defaults(task: Any) -> dict:
+    """The loop's settings of ``task``'s world (its class's ``defaults_for(task)``), without building it."""
+    return dict(resolve(task_kind(task.kind).world).defaults_for(task))
 
 
 def planner_defaults(kind: str) -> dict:

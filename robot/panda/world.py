@@ -99,13 +99,21 @@ class PandaWorld(World):
         self._fk_batch = self._fk.map(_BATCH)
         self.features = CupFeatures(self.panda, task.cup.placement)
         self.policy_space = task.policy_space
-        if self.policy_space == "joint":
-            self.defaults = {**DEFAULTS, "n_components": JOINT_COMPONENTS, "tracker_axes": "isotropic",
-                             "stabilizer": "auto", "fit_seeds": 1}
+        self.defaults = self.defaults_for(task)
         self._kinematic_model: ArmPlanningModel | None = None
         self.barrier = ClearanceBarrier.for_task(task, self.collision) if barrier else None
         self.sampler = (RegionStartSampler(task, self.feasibility_margin, self.features)
                         if task.region_of_interest is not None else None)
+
+    @classmethod
+    def defaults_for(cls, task) -> dict:
+        """:data:`~robot.panda.problem.DEFAULTS`; a joint-space policy keeps
+        :data:`~robot.panda.problem.JOINT_COMPONENTS`, the isotropic tracker, the ``auto`` stabilizer and one
+        BGMM fit per refit, without the warm-started candidate."""
+        if task.policy_space == "joint":
+            return {**DEFAULTS, "n_components": JOINT_COMPONENTS, "tracker_axes": "isotropic", "stabilizer": "auto",
+                    "fit_seeds": 1, "fit_warm": False}
+        return DEFAULTS
 
     @property
     def dim(self) -> int:

@@ -171,3 +171,20 @@ def test_a_noisy_world_changes_the_curve_and_the_rows_say_so(tmp_path):
     noisy = lc.run_one(job | {"mismatch": {"actuation_noise": 0.5}})
     assert all(r["mismatch"] == {"actuation_noise": 0.5} and r["split"] == "dev" for r in noisy)
     assert [r["success"] for r in noisy] != [r["success"] for r in nominal]
+
+
+def test_a_runs_refit_settings_are_the_given_ones_else_those_of_the_world_it_builds():
+    """``--resume`` matches a run by its refit settings, so a run records the kind's when none are given: the
+    same ones the world has once built (a joint-space Panda policy keeps one fit and no warm candidate)."""
+    from dataclasses import replace
+
+    from robot.registry import make_world, task_defaults
+
+    wide = lc.load_layout("panda_wide")
+    for task in (wide, replace(wide, policy_space="joint"), lc.load_layout("reach2d")):
+        world = make_world(task)
+        assert task_defaults(task) == dict(world.defaults)
+        got = lc.refit_settings(task, None, None)
+        assert got == {"fit_seeds": world.defaults.get("fit_seeds", 1), "fit_warm": world.defaults.get("fit_warm", False)}
+    assert lc.refit_settings(wide, 2, True) == {"fit_seeds": 2, "fit_warm": True}
+    assert lc.refit_settings(replace(wide, policy_space="joint"), None, None) == {"fit_seeds": 1, "fit_warm": False}
