@@ -56,6 +56,14 @@ def _task_key(task: PandaTask) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+def packaged_held_out_path(task: PandaTask) -> Path:
+    """The held-out starts shipped with the package for ``task`` (``robot/tasks/held_out/``, the cache's file
+    name): the built-in tasks' starts as generated once, so that every machine judges by the same starts
+    (they are IK solutions, whose last bits move with IPOPT's version, and a start kept or not by the
+    teacher's check can flip with them)."""
+    return Path(__file__).resolve().parents[1] / "tasks" / "held_out" / held_out_cache_path(task).name
+
+
 def held_out_cache_path(task: PandaTask) -> Path:
     """Disk cache of the held-out starts: ``$XDG_CACHE_HOME`` (or ``~/.cache``)``/active-bgmm-policies/panda/``."""
     root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
@@ -238,9 +246,10 @@ class PandaWorld(World):
     def held_out_starts(self) -> np.ndarray:
         """A fixed set of ``task.held_out_n`` feasible starts from which the teacher succeeds.
 
-        Generated once (:meth:`generate_held_out`, ~25 s), then cached in
-        memory and on disk (:func:`held_out_cache_path`, keyed by a hash of
-        the task); a cached file is re-checked with :meth:`feasibility_margin`.
+        The package's own (:func:`packaged_held_out_path`) where it ships them for this task; else
+        generated once (:meth:`generate_held_out`, ~25 s), then cached in memory and on disk
+        (:func:`held_out_cache_path`, keyed by a hash of the task). A file read is re-checked with
+        :meth:`feasibility_margin`.
         """
         key = _task_key(self.task)
         starts = _HELD_OUT_MEMORY.get(key)
@@ -254,7 +263,13 @@ class PandaWorld(World):
         return starts
 
     def _load_held_out(self) -> np.ndarray | None:
-        path = held_out_cache_path(self.task)
+        for path in (packaged_held_out_path(self.task), held_out_cache_path(self.task)):
+            starts = self._read_held_out(path)
+            if starts is not None:
+                return starts
+        return None
+
+    def _read_held_out(self, path: Path) -> np.ndarray | None:
         if not path.is_file():
             return None
         try:

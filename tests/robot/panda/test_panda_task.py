@@ -190,3 +190,29 @@ def test_reached_and_box_helpers(task):
     wall = next(w for w in task.box.walls() if w.name == "box_top")
     centre = wall.position
     assert wall.signed_distance(centre[None])[0] == pytest.approx(-task.box.wall_thickness / 2)
+
+
+def test_every_built_in_and_bench_panda_task_ships_its_held_out_starts_for_both_splits():
+    """A task file edited without ``python bench/panda_held_out.py TASK`` would be judged by each machine's
+    own IK solutions again: the package must ship the starts of the file as it is."""
+    import dataclasses
+    import sys
+    from pathlib import Path
+
+    from robot.panda.world import packaged_held_out_path
+    from robot.tasks import load_task
+    from robot.tasks.loader import builtin_task_names
+
+    root = Path(__file__).resolve().parents[3]
+    sys.path.insert(0, str(root / "bench"))
+    from lc_runs import panda_test_seed
+
+    names = [n for n in builtin_task_names() if n.startswith("panda")] + sorted(
+        str(p) for p in (root / "bench" / "layouts").glob("panda_layout_*.toml"))
+    assert len(names) >= 5
+    for name in names:
+        dev = load_task(name)
+        for task in (dev, dataclasses.replace(dev, held_out_seed=panda_test_seed(dev.held_out_seed))):
+            path = packaged_held_out_path(task)
+            assert path.is_file(), f"{name}: no shipped held-out starts {path.name}; run bench/panda_held_out.py {name}"
+            assert np.load(path).shape == (task.held_out_n, 7)
