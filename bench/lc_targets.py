@@ -4,7 +4,8 @@ For one layout, a strategy ``S`` and a reference ``R`` (default ``random``), ove
 
 * ``margin``: the paired difference ``S − R`` per seed, averaged over rounds ``first..last``, then its mean
   and SE over the seeds;
-* ``behind_2se`` / ``behind_1se``: the rounds where the paired mean is below ``−2 SE`` (``−1 SE``);
+* ``per_round``: the paired mean and SE per round; ``behind_2se`` / ``behind_1se``: the rounds where the
+  paired mean is below ``−2 SE`` (``−1 SE``);
 * ``final``: ``S``'s mean ± SE at the last round, with its number of demonstrations;
 * ``swing``: the mean absolute change of ``S``'s mean curve between consecutive rounds, against the mean SE
   of its rounds; ``worst_drop``: the largest single fall of one seed between consecutive rounds;
@@ -57,8 +58,8 @@ def measures(rows: list[dict], layout: str, strategy: str, against: str = "rando
     check_paired([r | {"strategy": r["strategy"] + " (compared)"} for r in rows]
                  + [r | {"strategy": r["strategy"] + " (reference)"} for r in against_rows])
     a, b = curves(rows, layout, strategy), curves(against_rows, layout, against)
-    rounds = sorted(set.intersection(*(set(c) for c in a.values()))) if a else []
-    last = rounds[-1] if last is None and rounds else last
+    if last is None:  # the runs' last round (a run still in progress lacks it and is left out)
+        last = max((j for c in a.values() for j in c), default=0)
     seeds = sorted(s for s in set(a) & set(b) if all(j in a[s] and j in b[s] for j in range(0, last + 1)))
     if not seeds:
         raise ValueError(f"{layout}: no seed with rounds 0..{last} of both {strategy!r} and {against!r}")
@@ -75,6 +76,7 @@ def measures(rows: list[dict], layout: str, strategy: str, against: str = "rando
     return {
         "layout": layout, "strategy": strategy, "against": against, "seeds": seeds, "rounds": [first, last],
         "margin": (float(window.mean()), se(window)),
+        "per_round": per_round,
         "behind_2se": [j for j, (m, s) in enumerate(per_round) if m < -2 * s - 1e-12],
         "behind_1se": [j for j, (m, s) in enumerate(per_round) if m < -s - 1e-12],
         "start": (float(A[:, 0].mean()), se(A[:, 0])),
@@ -116,7 +118,8 @@ def main(argv=None) -> int:
     print(f"{m['layout']}: {m['strategy']} against {m['against']}, seeds {m['seeds']}, rounds {m['rounds'][0]}–{m['rounds'][1]}")
     print(f"  paired margin: {f(m['margin'])} ({m['margin'][0] / m['margin'][1]:.1f} SE)" if m["margin"][1] else
           f"  paired margin: {f(m['margin'])}")
-    print(f"  rounds behind by > 2 SE: {m['behind_2se'] or 'none'}; by > 1 SE: {m['behind_1se'] or 'none'}")
+    print(f"  rounds behind by > 2 SE: {m['behind_2se'] or 'none'}; by > 1 SE: {m['behind_1se'] or 'none'}"
+          + "".join(f"; round {j}: {f(m['per_round'][j])}" for j in m["behind_1se"]))
     print(f"  round 0: {m['start'][0]:.2f} ± {m['start'][1]:.2f}; last round ({m['final'][2]} demonstrations): "
           f"{m['final'][0]:.2f} ± {m['final'][1]:.2f} ({m['against']} {m['final_against'][0]:.2f} ± {m['final_against'][1]:.2f})")
     print(f"  mean-curve swing {m['swing'][0]:.3f} against a mean SE of {m['swing'][1]:.3f}; worst single drop "
