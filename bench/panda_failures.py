@@ -12,7 +12,8 @@ step, with its pair). Prints a table of failure modes and writes the rows as JSO
 ``--replay RUN.jsonl --strategy S --seed N [--rounds R]`` analyses a learning curve's model instead: the
 teacher demonstrates again from the served queries of that run's first ``R`` rounds (a query it cannot
 serve is skipped), and the executed policy is the loop's own (:class:`planner.loop.ActiveLearner` with the
-kind's defaults and the run's ``fit_seeds``) fitted on the initial and the replayed demonstrations.
+kind's defaults and the run's ``fit_seeds`` and ``fit_warm``) fitted on the initial and the replayed
+demonstrations (with ``fit_warm``, refitted round by round as the run was).
 """
 
 from __future__ import annotations
@@ -78,15 +79,23 @@ def _replayed_policy(run: list[dict], args, world, initial: list):
     from planner.loop import ActiveLearner
 
     rounds = len(run) - 1 if args.rounds is None else args.rounds  # the last row's queries were not demonstrated
-    demos = list(initial)
+    per_round = []
     for r in run[:rounds]:
+        per_round.append([])
         for q in r["queries"]:
             try:
-                demos.append(world.demonstrate(np.asarray(q, dtype=float)))
+                per_round[-1].append(world.demonstrate(np.asarray(q, dtype=float)))
             except ActiveBGMMError as exc:
                 print(f"round {r['round']}: query skipped ({exc})")
+    # with warm-started refits each fit depends on the one before: refit round by round, as the loop did
+    warm = bool(run[0].get("fit_warm", False))
+    demos = list(initial) + ([] if warm else [d for ds in per_round for d in ds])
     learner = ActiveLearner(world, strategy="random", seed=args.seed, fit_seeds=run[0].get("fit_seeds", 1),
-                            demonstrations=demos)
+                            fit_warm=warm, demonstrations=demos)
+    for ds in per_round if warm else []:
+        if ds:
+            learner.add_demonstrations(ds)
+    demos = learner.demonstrations
     print(f"replayed {len(demos)} demonstrations; the run's held-out success at round {rounds}: "
           f"{next((r['success'] for r in run if r['round'] == rounds), None)}")
     return learner.poe

@@ -35,13 +35,16 @@ __all__ = ["DEFAULTS", "panda_problem"]
 #: ``fit_seeds``: 3 BGMM initialisations per task-space refit, the one the monitor predicts best kept
 #: (:func:`planner.refit.refit`: on ``panda_wide`` the single fit's held-out success swings with its seed by
 #: more than a demonstration's worth, and the monitor follows those swings); the joint space keeps 1.
+#: ``fit_warm``: each task-space refit also fits one candidate warm-started from the last kept fit
+#: (:func:`planner.refit.refit`: on ``panda_wide`` a refit then undoes less of what was learned, and the
+#: curves are ahead of the fresh fits alone); the joint space keeps it off.
 #: ``JOINT_COMPONENTS``: the joint-space policy's truncation.
 #: The measurements behind each value: docs/benchmarks.md.
 JOINT_COMPONENTS = 20
 DEFAULTS = {"n_components": 40, "q_components": 10, "n_draws": 8, "qfit_max_iter": 30, "extra_starts": 0,
             "solver_options": {"tol": 1e-6, "max_iter": 100},
             "strategy": "visits", "monitor_starts": 40, "n_candidates": 40, "tracker_anchor": "floor",
-            "tracker_axes": "per-axis", "stabilizer": "calibrated", "fit_seeds": 3}
+            "tracker_axes": "per-axis", "stabilizer": "calibrated", "fit_seeds": 3, "fit_warm": True}
 
 
 def panda_problem(task, policy, beta: float = BETA, limit_sigma: float = 0.05, upright_sigma: float | None = None,
