@@ -15,8 +15,8 @@ seconds of this process (forked workers' time is not in it), the round's median,
 baseline, and whether it is under ``--target``.
 
 Run: ``python bench/bench_round.py [--layout panda_box] [--strategy visits] [--rounds 3]
-[--settings "jobs=1;stabilizer=auto" "jobs=1" "jobs=2" "jobs=1;fit_seeds=3"] [--evaluate]``. A setting that
-changes the learner (``stabilizer``, ``fit_seeds``) may ask other queries ("same queries" says so).
+[--settings "jobs=1;stabilizer=auto" "jobs=1" "jobs=2" "jobs=1;fit_seeds=3;fit_warm=false"] [--evaluate]``. A
+setting that changes the learner (``stabilizer``, ``fit_seeds``, ``fit_warm``) may ask other queries ("same queries" says so).
 """
 
 from __future__ import annotations
@@ -43,9 +43,9 @@ STAGES = ("monitor", "strategy", "teacher", "refit")
 
 
 def parse_setting(text: str) -> dict:
-    """``"jobs=2;stabilizer=auto;fit_seeds=3"`` -> ``{"jobs": 2, "stabilizer": "auto", "fit_seeds": 3}``
-    (``jobs`` default 1; ``stabilizer`` and ``fit_seeds`` default to the task kind's)."""
-    out: dict = {"jobs": 1, "stabilizer": None, "fit_seeds": None}
+    """``"jobs=2;stabilizer=auto;fit_seeds=3;fit_warm=false"`` -> ``{"jobs": 2, "stabilizer": "auto",
+    "fit_seeds": 3, "fit_warm": False}`` (``jobs`` default 1; the others default to the task kind's)."""
+    out: dict = {"jobs": 1, "stabilizer": None, "fit_seeds": None, "fit_warm": None}
     for part in filter(None, (p.strip() for p in text.split(";"))):
         key, _, value = part.partition("=")
         if key in ("jobs", "fit_seeds"):
@@ -54,8 +54,12 @@ def parse_setting(text: str) -> dict:
             out[key] = int(value)
         elif key == "stabilizer":
             out["stabilizer"] = value
+        elif key == "fit_warm":
+            if value.lower() not in ("true", "false"):
+                raise SystemExit(f"setting 'fit_warm' in {text!r} must be true or false, got {value!r}")
+            out["fit_warm"] = value.lower() == "true"
         else:
-            raise SystemExit(f"unknown setting {key!r} in {text!r} (known: jobs, stabilizer, fit_seeds)")
+            raise SystemExit(f"unknown setting {key!r} in {text!r} (known: jobs, stabilizer, fit_seeds, fit_warm)")
     return out
 
 
@@ -69,7 +73,8 @@ def timed(clock: dict, name: str, fn):
 def run_setting(world, setting: dict, demonstrations: list, rounds: int, strategy: str, evaluate: bool) -> dict:
     """Stage times and queries of ``rounds`` rounds of a fresh learner with ``setting``."""
     learner = ActiveLearner(world, strategy=strategy, seed=0, monitor_q=False, stabilizer=setting["stabilizer"],
-                            fit_seeds=setting["fit_seeds"], demonstrations=list(demonstrations),
+                            fit_seeds=setting["fit_seeds"], fit_warm=setting["fit_warm"],
+                            demonstrations=list(demonstrations),
                             planner_options={"n_jobs": setting["jobs"]})
     clock: dict = {}
     queries = []

@@ -3,7 +3,7 @@
 The held-out starts are IK solutions kept by the teacher's check; IPOPT's last bits move with its version
 and a start kept or not can flip with them, so two machines can judge one task by different starts. A
 task whose starts the package ships is judged by those on every machine
-(:func:`robot.panda.world.packaged_held_out_path`, re-checked for feasibility when read).
+(:func:`robot.panda.held_out_store.packaged_held_out_path`, re-checked for feasibility when read).
 
 Run: ``python bench/panda_held_out.py panda_wide panda_box bench/layouts/panda_layout_0.toml ...`` (each
 task's starts are generated here unless cached, then written; ``--check`` only compares).

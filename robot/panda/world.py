@@ -2,12 +2,7 @@
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
-import tempfile
-import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,7 +16,9 @@ from robot.units import IDENTITY
 from robot.demonstration import Demonstration, Rollout
 from robot.panda.task import HELD_OUT_N, HELD_OUT_SEED
 
+from . import held_out_store
 from .feasibility import feasibility_margin
+from .held_out_store import held_out_cache_path, packaged_held_out_path  # noqa: F401  (re-exported)
 from .kinematics import symbolic_fk
 from .model import HAND_FRAME, load_panda
 from .clearance_barrier import ClearanceBarrier
@@ -40,34 +37,9 @@ __all__ = ["HELD_OUT_SEED", "N_HELD_OUT", "PandaWorld", "held_out_cache_path", "
 #: Number and seed of the held-out starts of a task that does not set ``[held_out]`` (one definition:
 #: :data:`robot.panda.task.HELD_OUT_N`, :data:`robot.panda.task.HELD_OUT_SEED`).
 N_HELD_OUT, HELD_OUT_SEED = HELD_OUT_N, HELD_OUT_SEED
-#: Bump when the generator changes, so that stale disk caches are not reused.
-_HELD_OUT_VERSION = 3
 #: Uniform samples drawn per batch by :meth:`PandaWorld.random_start`, and the most batches tried.
 _BATCH = 4096
 _MAX_BATCHES = 1000
-
-_HELD_OUT_MEMORY: dict[str, np.ndarray] = {}
-
-
-def _task_key(task: PandaTask) -> str:
-    # the policy's representation does not change which starts are held out
-    data = {k: v for k, v in task.to_dict().items() if k != "policy"}
-    blob = json.dumps({"task": data, "version": _HELD_OUT_VERSION}, sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def packaged_held_out_path(task: PandaTask) -> Path:
-    """The held-out starts shipped with the package for ``task`` (``robot/tasks/held_out/``, the cache's file
-    name): the built-in tasks' starts as generated once, so that every machine judges by the same starts
-    (they are IK solutions, whose last bits move with IPOPT's version, and a start kept or not by the
-    teacher's check can flip with them)."""
-    return Path(__file__).resolve().parents[1] / "tasks" / "held_out" / held_out_cache_path(task).name
-
-
-def held_out_cache_path(task: PandaTask) -> Path:
-    """Disk cache of the held-out starts: ``$XDG_CACHE_HOME`` (or ``~/.cache``)``/active-bgmm-policies/panda/``."""
-    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return root / "active-bgmm-policies" / "panda" / f"held_out-{task.name}-{_task_key(task)}.npy"
 
 
 class PandaWorld(World):
@@ -246,52 +218,12 @@ class PandaWorld(World):
     def held_out_starts(self) -> np.ndarray:
         """A fixed set of ``task.held_out_n`` feasible starts from which the teacher succeeds.
 
-        The package's own (:func:`packaged_held_out_path`) where it ships them for this task; else
-        generated once (:meth:`generate_held_out`, ~25 s), then cached in memory and on disk
-        (:func:`held_out_cache_path`, keyed by a hash of the task). A file read is re-checked with
-        :meth:`feasibility_margin`.
+        The package's own (:func:`~robot.panda.held_out_store.packaged_held_out_path`) where it ships them
+        for this task; else generated once (:meth:`generate_held_out`, ~25 s), then cached in memory and on
+        disk (:func:`~robot.panda.held_out_store.held_out_cache_path`, keyed by a hash of the task). A file
+        read is re-checked with :meth:`feasibility_margin`.
         """
-        key = _task_key(self.task)
-        starts = _HELD_OUT_MEMORY.get(key)
-        if starts is None:
-            starts = self._load_held_out()
-            if starts is None:
-                starts = self.generate_held_out()
-                self._save_held_out(starts)
-            starts.setflags(write=False)
-            _HELD_OUT_MEMORY[key] = starts
-        return starts
-
-    def _load_held_out(self) -> np.ndarray | None:
-        for path in (packaged_held_out_path(self.task), held_out_cache_path(self.task)):
-            starts = self._read_held_out(path)
-            if starts is not None:
-                return starts
-        return None
-
-    def _read_held_out(self, path: Path) -> np.ndarray | None:
-        if not path.is_file():
-            return None
-        try:
-            starts = np.load(path)
-        except (OSError, ValueError) as exc:
-            warnings.warn(f"ignoring unreadable held-out cache {path}: {exc}", stacklevel=3)
-            return None
-        if starts.shape != (self.task.held_out_n, 7) or not all(self.feasibility_margin(q) >= 0 for q in starts):
-            warnings.warn(f"ignoring invalid held-out cache {path}", stacklevel=3)
-            return None
-        return starts
-
-    def _save_held_out(self, starts: np.ndarray) -> None:
-        path = held_out_cache_path(self.task)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-            with os.fdopen(fd, "wb") as fh:
-                np.save(fh, starts)
-            os.replace(tmp, path)
-        except OSError as exc:
-            warnings.warn(f"could not cache the held-out starts in {path}: {exc}", stacklevel=3)
+        return held_out_store.held_out_starts(self.task, self.feasibility_margin, self.generate_held_out)
 
     def generate_held_out(self, n: int | None = None, seed: int | None = None) -> np.ndarray:
         """Deterministically generate ``n`` held-out starts (default ``task.held_out_n``, ``task.held_out_seed``).

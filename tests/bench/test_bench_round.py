@@ -31,7 +31,11 @@ def test_round_bench_prints_every_stage_and_the_same_queries(capsys):
 def test_round_bench_refuses_unknown_settings():
     with pytest.raises(SystemExit, match="unknown setting"):
         _bench().parse_setting("cores=2")
-    assert _bench().parse_setting("jobs=2;fit_seeds=3") == {"jobs": 2, "stabilizer": None, "fit_seeds": 3}
+    assert _bench().parse_setting("jobs=2;fit_seeds=3") == {"jobs": 2, "stabilizer": None, "fit_seeds": 3,
+                                                            "fit_warm": None}
+    assert _bench().parse_setting("fit_warm=False")["fit_warm"] is False
     for bad in ("fit_seeds=0", "fit_seeds=three", "jobs=-1"):
         with pytest.raises(SystemExit, match="integer >= 1"):
             _bench().parse_setting(bad)
+    with pytest.raises(SystemExit, match="true or false"):
+        _bench().parse_setting("fit_warm=1")

@@ -323,13 +323,14 @@ def test_rollouts_stepped_together_equal_the_rollouts_one_by_one(task, panda, wo
 def test_the_held_out_starts_the_package_ships_are_the_ones_used_on_any_machine(task, monkeypatch, tmp_path):
     """The built-in task's held-out starts come from the package's file, not from this machine's IK; a
     shipped file that no longer checks out is ignored with a warning and the starts are generated."""
+    from robot.panda import held_out_store as store
     from robot.panda import world as pw
 
-    path = pw.packaged_held_out_path(task)
+    path = store.packaged_held_out_path(task)
     assert path.is_file(), path
     shipped = np.load(path)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # no disk cache
-    monkeypatch.setattr(pw, "_HELD_OUT_MEMORY", {})
+    monkeypatch.setattr(store, "_MEMORY", {})
     generated = []
     monkeypatch.setattr(pw.PandaWorld, "generate_held_out", lambda self, *a, **k: generated.append(1) or shipped[::-1].copy())
     w = pw.PandaWorld(task)
@@ -338,12 +339,13 @@ def test_the_held_out_starts_the_package_ships_are_the_ones_used_on_any_machine(
     bad = tmp_path / "shipped" / path.name
     bad.parent.mkdir()
     np.save(bad, shipped[:3])  # the wrong number of starts
-    monkeypatch.setattr(pw, "packaged_held_out_path", lambda t: bad)
-    monkeypatch.setattr(pw, "_HELD_OUT_MEMORY", {})
+    monkeypatch.setattr(store, "packaged_held_out_path", lambda t: bad)
+    monkeypatch.setattr(store, "_MEMORY", {})
     with pytest.warns(UserWarning, match="ignoring invalid held-out cache"):
         got = pw.PandaWorld(task).held_out_starts()
     np.testing.assert_array_equal(got, shipped[::-1])
     assert generated == [1]
+    assert store.held_out_cache_path(task).is_file()  # the generated starts were cached on disk
 
 
 def test_render_queries(world, tmp_path):
