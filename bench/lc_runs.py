@@ -26,6 +26,15 @@ HELD_OUT_SEED, VALIDATION_SEED, TEST_SEED = 1000, 2000, 3000
 SPLITS = {"dev": HELD_OUT_SEED, "test": TEST_SEED}
 
 
+#: The value of a row field that rows written before the field lack (split: dev; one fit; no warm candidate).
+ROW_DEFAULTS = {"split": "dev", "fit_seeds": 1, "fit_warm": False}
+
+
+def row_value(row: dict, field: str):
+    """``row[field]``, or :data:`ROW_DEFAULTS`' value for a row written before the field (else ``None``)."""
+    return row.get(field, ROW_DEFAULTS.get(field))
+
+
 def read_rows(path: Path) -> list[dict]:
     """The rows of a learning-curve file: its ``.jsonl`` log (one row per line) or its ``.json`` summary."""
     text = Path(path).read_text()

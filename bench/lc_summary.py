@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lc_runs import LAYOUTS, STRATEGIES
+from lc_runs import LAYOUTS, STRATEGIES, row_value
 
 def first_reaching(curve: np.ndarray, demos: np.ndarray, level: float) -> float:
     hit = np.flatnonzero(curve >= level)
@@ -110,7 +110,7 @@ def check_paired(rows: list[dict]) -> None:
     """
     seen: dict = {}
     for r in rows:
-        key = (r["layout"], r.get("split", "dev"), r.get("evaluator"), json.dumps(r.get("mismatch"), sort_keys=True),
+        key = (r["layout"], row_value(r, "split"), r.get("evaluator"), json.dumps(r.get("mismatch"), sort_keys=True),
                r["seed"])
         for field in ("held_out_sha", "initial_sha"):
             if r.get(field) is None:
@@ -124,7 +124,7 @@ def check_paired(rows: list[dict]) -> None:
 
 def splits_of(rows: list[dict]) -> list[str]:
     """The splits of ``rows`` (a row without one is ``dev``)."""
-    return sorted({r.get("split", "dev") for r in rows})
+    return sorted({row_value(r, "split") for r in rows})
 
 
 def paired(a, b, j):

@@ -14,8 +14,8 @@ For one layout, a strategy ``S`` and a reference ``R`` (default ``random``), ove
 Run: ``python bench/lc_targets.py ROWS... --layout panda_wide --strategy visits [--against random]
 [--first 3] [--last 15] [--where fit_warm=true] [--against-where fit_warm=false]`` (``--where`` keeps the
 strategy's rows with that field value, ``--against-where`` the reference's (default: ``--where``'s), so that
-one strategy under two settings can be compared; a row without the field has its default, e.g.
-``fit_warm`` false).
+one strategy under two settings can be compared; a row written before the field has its
+:data:`lc_runs.ROW_DEFAULTS` value, e.g. ``fit_warm`` false).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from lc_runs import read_rows  # noqa: E402
+from lc_runs import read_rows, row_value  # noqa: E402
 from lc_summary import check_paired  # noqa: E402
 
 __all__ = ["curves", "measures", "main"]
@@ -105,8 +105,8 @@ def main(argv=None) -> int:
     def keep(rows, conds):
         for cond in conds:
             field, _, value = cond.partition("=")
-            want, default = _value(value), (False if field == "fit_warm" else None)
-            rows = [r for r in rows if r.get(field, default) == want]
+            want = _value(value)
+            rows = [r for r in rows if row_value(r, field) == want]
         return rows
 
     try:

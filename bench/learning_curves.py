@@ -80,7 +80,7 @@ for _path in (ROOT, ROOT / "bench"):
 from sweep_backends import BACKENDS, RoundFinished, RunFailed, SweepBackend, make_backend  # noqa: E402
 from lc_runs import (HELD_OUT_SEED, LAYOUTS, SPLITS, STRATEGIES, TEST_SEED, VALIDATION_SEED, evaluator,  # noqa: E402,F401
                      expand_layouts, generated_seed, held_out, iter_rounds, load_layout, panda_test_seed, parse_mismatch,
-                     parse_spec, read_rows, refit_settings, run_one)
+                     parse_spec, read_rows, refit_settings, row_value, run_one)
 from lc_summary import figure, first_reaching, paired, splits_of, summarise  # noqa: E402,F401
 from provenance import provenance  # noqa: E402
 
@@ -130,9 +130,9 @@ def sweep(backend: SweepBackend, jobs: list[dict], log: Path, rounds: int) -> tu
 def _run_key(row: dict) -> tuple:
     """What makes two runs the same: layout, strategy, seed and the settings that change the rows."""
     stabilizer = row.get("stabilizer", "auto")  # rows before the kind's default were "auto"
-    return (row["layout"], row["strategy"], row["seed"], row.get("split", "dev"), row.get("evaluator"),
+    return (row["layout"], row["strategy"], row["seed"], row_value(row, "split"), row.get("evaluator"),
             stabilizer or "default", row.get("n_components"), json.dumps(row.get("mismatch") or None, sort_keys=True),
-            row.get("fit_seeds", 1), bool(row.get("fit_warm", False)))  # rows before the fields: 1 fit, no warm
+            row_value(row, "fit_seeds"), bool(row_value(row, "fit_warm")))
 
 
 def completed_runs(log: Path, rounds: int) -> dict[tuple, list[dict]]:

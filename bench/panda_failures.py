@@ -75,6 +75,7 @@ def _replayed_run(parser, args) -> list[dict]:
 def _replayed_policy(run: list[dict], args, world, initial: list):
     """The loop's executed policy after replaying the run's served queries (the module docstring);
     ``initial``: the teacher's demonstrations from the task's initial starts, as the loop takes them."""
+    from lc_runs import row_value
     from models.errors import ActiveBGMMError
     from planner.loop import ActiveLearner
 
@@ -88,9 +89,9 @@ def _replayed_policy(run: list[dict], args, world, initial: list):
             except ActiveBGMMError as exc:
                 print(f"round {r['round']}: query skipped ({exc})")
     # with warm-started refits each fit depends on the one before: refit round by round, as the loop did
-    warm = bool(run[0].get("fit_warm", False))
+    warm = bool(row_value(run[0], "fit_warm"))
     demos = list(initial) + ([] if warm else [d for ds in per_round for d in ds])
-    learner = ActiveLearner(world, strategy="random", seed=args.seed, fit_seeds=run[0].get("fit_seeds", 1),
+    learner = ActiveLearner(world, strategy="random", seed=args.seed, fit_seeds=row_value(run[0], "fit_seeds"),
                             fit_warm=warm, demonstrations=demos)
     for ds in per_round if warm else []:
         if ds:

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +24,8 @@ from lc_runs import panda_test_seed  # noqa: E402
 
 
 def main(argv=None) -> int:
-    from robot.panda.world import PandaWorld, packaged_held_out_path
+    from robot.panda.held_out_store import packaged_held_out_path, write_starts
+    from robot.panda.world import PandaWorld
     from robot.tasks import load_task
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -50,11 +49,7 @@ def main(argv=None) -> int:
                       f"as generated here ({path.name})")
                 continue
             starts = world.held_out_starts()
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-            with os.fdopen(fd, "wb") as fh:
-                np.save(fh, np.asarray(starts))
-            os.replace(tmp, path)
+            write_starts(path, starts)
             print(f"{name} [{split}]: {len(starts)} starts -> {path}")
     return 1 if differ else 0
 

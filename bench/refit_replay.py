@@ -3,9 +3,9 @@
 
 For one (strategy, seed) run of a ``bench/learning_curves.py`` log, the task's teacher demonstrates
 again from the run's served query of every round, and after each new demonstration the loop refits
-in two ways on the same data: the run's own rule (``fit_seeds`` fresh initialisations, the monitor's
-best kept: :func:`planner.refit.refit`) and the same plus a candidate warm-started from the last fit
-kept by this second rule (``fit_warm``). Both are judged on the run's held-out starts. Since the
+in two ways on the same data: fresh fits only (the run's ``fit_seeds`` fresh initialisations, the
+monitor's best kept: :func:`planner.refit.refit`, ``fit_warm`` off whatever the task kind's default) and
+the same plus a candidate warm-started from the last fit kept by this second rule (``fit_warm``). Both are judged on the run's held-out starts. Since the
 data are the same, the difference is the refit rule's alone (the queries a strategy would ask after
 the other rule's fits are not replayed: that is a learning curve with ``--fit-warm``).
 
@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
-    from lc_runs import load_layout, read_rows
+    from lc_runs import load_layout, read_rows, row_value
     from models.errors import ActiveBGMMError
     from planner.loop import ActiveLearner
     from robot.registry import make_world
@@ -56,12 +56,12 @@ def main(argv=None) -> int:
         p.error(f"no such file {args.log}")
     rows = read_rows(args.log)
     run = sorted((r for r in rows if r["strategy"] == args.strategy and r["seed"] == args.seed), key=lambda r: r["round"])
-    if not run or run[0].get("split", "dev") != "dev" or run[0].get("mismatch"):
+    if not run or row_value(run[0], "split") != "dev" or run[0].get("mismatch"):
         p.error(f"{args.log}: no dev-split run of {args.strategy!r} with seed {args.seed}")
     world = make_world(load_layout(run[0]["layout"]), seed=args.seed)
     starts = np.asarray(world.held_out_starts())
-    fit_seeds = run[0].get("fit_seeds", 1)
-    fresh = ActiveLearner(world, strategy="random", seed=args.seed, fit_seeds=fit_seeds)  # the run's rule
+    fit_seeds = row_value(run[0], "fit_seeds")
+    fresh = ActiveLearner(world, strategy="random", seed=args.seed, fit_seeds=fit_seeds, fit_warm=False)
     warm = ActiveLearner(world, strategy="random", seed=args.seed, fit_seeds=fit_seeds, fit_warm=True,
                          demonstrations=list(fresh.demonstrations))
     recorded = {r["round"]: r["success"] for r in run}

@@ -7,9 +7,9 @@ holds them; every file read is re-checked (its shape and each start's feasibilit
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
@@ -19,7 +19,7 @@ import numpy as np
 if TYPE_CHECKING:
     from robot.panda.task import PandaTask
 
-__all__ = ["held_out_cache_path", "held_out_starts", "packaged_held_out_path", "task_key"]
+__all__ = ["held_out_cache_path", "held_out_starts", "packaged_held_out_path", "task_key", "write_starts"]
 
 #: Bump when the generator changes, so that stale disk caches are not reused.
 HELD_OUT_VERSION = 3
@@ -80,12 +80,19 @@ def _read(path: Path, task: PandaTask, feasibility) -> np.ndarray | None:
     return starts
 
 
+def write_starts(path: Path, starts: np.ndarray) -> None:
+    """Write ``starts`` to ``path`` as ``.npy``, atomically (:func:`robot.session.atomic.write_bytes_atomic`),
+    making its folder; ``OSError`` when it cannot."""
+    from robot.session.atomic import write_bytes_atomic
+
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(starts))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomic(path, buf.getvalue())
+
+
 def _save(path: Path, starts: np.ndarray) -> None:
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
-            np.save(fh, starts)
-        os.replace(tmp, path)
+        write_starts(path, starts)
     except OSError as exc:
         warnings.warn(f"could not cache the held-out starts in {path}: {exc}", stacklevel=4)

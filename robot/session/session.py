@@ -251,7 +251,8 @@ class Session(SimulatedRuns):
 
     def learner(self, jobs: int | None = None, state: dict | None = None, extra: list = ()):
         """An :class:`~planner.loop.ActiveLearner` fitted on the session's demonstrations and ``extra`` ones
-        (no round restored), its fit continuing the warm-started fits of ``state`` (default: the last round's)."""
+        (no round restored), its fit continuing the warm-started fits of ``state`` (``None``: the last round's;
+        ``{}``: none, a first fit)."""
         demos, rounds = self.demonstrations() + list(extra), self._manifest["rounds"]
         if not demos:
             raise SessionError(f"{self.folder}: the session holds no demonstrations yet; add one first")
