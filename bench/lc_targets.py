@@ -100,6 +100,12 @@ def main(argv=None) -> int:
     p.add_argument("--where", action="append", default=[], metavar="FIELD=VALUE")
     p.add_argument("--against-where", action="append", default=None, metavar="FIELD=VALUE")
     args = p.parse_args(argv)
+    for cond in args.where + (args.against_where or []):
+        if "=" not in cond or not cond.partition("=")[0]:
+            p.error(f"--where / --against-where: {cond!r} is not FIELD=VALUE")
+    missing = [str(path) for path in args.rows if not path.is_file()]
+    if missing:
+        p.error(f"no such file: {', '.join(missing)}")
     rows = [r for path in args.rows for r in read_rows(path)]
 
     def keep(rows, conds):

@@ -50,3 +50,22 @@ def test_rows_that_are_not_paired_or_do_not_overlap_are_refused():
         lc_targets.measures(a + [r | {"held_out_sha": "other"} for r in _rows("random", [[0.5, 0.5]])], "L", "visits")
     with pytest.raises(ValueError, match="no seed with rounds"):
         lc_targets.measures(a, "L", "visits")
+
+
+def test_bad_filters_and_missing_files_are_refused_by_name(tmp_path, capsys):
+    path = tmp_path / "rows.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in _rows("visits", [[0.5, 0.6]]) + _rows("random", [[0.5, 0.5]])))
+    for argv, message in (([str(path), "--where", "fit_warm"], "'fit_warm' is not FIELD=VALUE"),
+                          ([str(path), "--against-where", "=1"], "'=1' is not FIELD=VALUE"),
+                          ([str(tmp_path / "none.jsonl")], "no such file")):
+        with pytest.raises(SystemExit):
+            lc_targets.main(argv + ["--layout", "L", "--strategy", "visits"])
+        assert message in capsys.readouterr().err
+
+
+def test_the_held_out_shipper_refuses_a_task_that_is_not_a_panda_task(capsys):
+    import panda_held_out
+
+    with pytest.raises(SystemExit):
+        panda_held_out.main(["reach2d"])
+    assert "reach2d: not a Panda task" in capsys.readouterr().err
